@@ -20,9 +20,13 @@ import os
 from gato.envs.base import Task
 
 DOMAINS: dict[str, tuple[str, str]] = {
+    "atari": ("gato.envs.atari", "atari_tasks"),
     "babyai": ("gato.envs.babyai", "babyai_tasks"),
     "control": ("gato.envs.control", "control_tasks"),
+    "dmc": ("gato.envs.mujoco", "dmc_tasks"),
+    "dmc-pixels": ("gato.envs.mujoco", "dmc_pixel_tasks"),
     "metaworld": ("gato.envs.metaworld", "metaworld_tasks"),
+    "mujoco": ("gato.envs.mujoco", "mujoco_tasks"),
     "sokoban": ("gato.envs.sokoban", "sokoban_tasks"),
 }
 """Built-in domains: domain -> (module, function returning ``list[Task]``)."""

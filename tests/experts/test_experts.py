@@ -1,0 +1,135 @@
+"""Expert training (seconds-long runs), kept-expert loading, preprocessing parity with SB3, action scaling."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from gato.envs.atari import make_atari_env  # noqa: E402
+from gato.envs.mujoco import DMCEnv, make_dmc_env, make_mujoco_env  # noqa: E402
+from gato.experts.policy import KEPT_DIR, KeptExpert, kept_expert_factory  # noqa: E402
+from gato.experts.train import CKPT_META, train_expert  # noqa: E402
+from gato.experts.zoo import get_spec  # noqa: E402
+
+TASK = "mujoco/InvertedPendulum-v5"
+
+
+def test_train_tiny_expert_end_to_end_then_resume(tmp_path):
+    card = train_expert(TASK, budget_minutes=0.04, out=tmp_path, keep=False, eval_episodes=2, progress=False)
+    export = tmp_path / TASK / "expert"
+    assert (export / "policy.safetensors").is_file()
+    on_disk = json.loads((export / "card.json").read_text())
+    assert on_disk == json.loads(json.dumps(card))  # the card on disk is what was returned, valid JSON
+    for key in ("env_steps", "train_wall_s", "expert_return_mean", "random_return_mean", "spec", "library"):
+        assert key in card, key
+    assert card["eval_episodes"] == 2 and card["env_steps"] > 0
+    assert card["spec"]["hyperparameters"]["learning_rate"] == pytest.approx(3e-4)
+    first = json.loads((tmp_path / TASK / CKPT_META).read_text())
+
+    # The budget is checked at every env step, so a run overshoots by at most one PPO update.
+    budget = first["elapsed_s"] / 60 + 0.04
+    again = train_expert(TASK, budget_minutes=budget, out=tmp_path, keep=False, eval_episodes=2, progress=False)
+    second = json.loads((tmp_path / TASK / CKPT_META).read_text())
+    assert second["elapsed_s"] >= budget * 60 > first["elapsed_s"]  # resumed: the total budget, not a new one
+    assert again["env_steps"] > card["env_steps"]
+
+    expert = KeptExpert(export)  # the exported file drives an episode of the Gato-facing env
+    env = make_mujoco_env("InvertedPendulum-v5", seed=3)
+    obs, info = env.reset(seed=3)
+    expert.reset(env, obs, info)
+    a = expert.act(obs)
+    assert a.shape == (1,) and a.dtype == np.float32 and -1 <= a[0] <= 1
+    env.step(a)
+
+
+def test_bad_inputs_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="no expert recipe for task 'atari/NotAGame'"):
+        get_spec("atari/NotAGame")
+    with pytest.raises(ValueError, match="budget_minutes must be > 0"):
+        train_expert(TASK, budget_minutes=0, out=tmp_path)
+    with pytest.raises(ValueError, match="not a DM Control suite task"):
+        DMCEnv("cartpole-fly")
+    assert kept_expert_factory("mujoco/DoesNotExist-v5") is None
+
+
+def test_action_scaling_round_trip():
+    """Experts act in [-1, 1]; RescaleAction maps that affinely onto the native range and back."""
+    from gato.tokenizers.spec import TimestepSpec
+
+    env = make_mujoco_env("InvertedPendulum-v5", seed=0)
+    assert env.action_space.low.tolist() == [-1.0] and env.action_space.high.tolist() == [1.0]
+    native = env.unwrapped.action_space
+    assert native.low.tolist() == [-3.0] and native.high.tolist() == [3.0]
+    a = np.array([-1.0, -0.25, 0.0, 0.5, 1.0], np.float32)
+    scaled = np.array([env.action(np.array([x], np.float32))[0] for x in a])  # RescaleAction.action
+    np.testing.assert_allclose(scaled, 3.0 * a, atol=1e-6)
+    np.testing.assert_allclose(scaled / 3.0, a, atol=1e-6)
+    spec = TimestepSpec(env.observation_space, env.action_space)  # Gato tokens of [-1, 1] actions round-trip
+    acts = a.reshape(-1, 1)
+    tok = spec.tokenize_actions(acts)
+    assert tok[0, 0] == spec.action_token_ranges()[0][0] and tok[-1, 0] == spec.action_token_ranges()[1][0] - 1
+    back = spec.decode_action(tok)
+    np.testing.assert_allclose(np.asarray(back).reshape(-1, 1), acts, atol=1.0 / 1024 + 1e-6)
+
+
+def test_frame_stack_matches_sb3_vecframestack():
+    """The kept expert rebuilds exactly the channel-first 4-frame stack PPO was trained on."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecTransposeImage
+
+    venv = VecTransposeImage(VecFrameStack(DummyVecEnv([lambda: make_atari_env("Breakout", seed=5)]), 4, "last"))
+    venv.seed(5)
+    stacked = venv.reset()
+    env = make_atari_env("Breakout")
+    obs, info = env.reset(seed=5)
+    expert = KeptExpert.__new__(KeptExpert)  # preprocessing only: no weights needed
+    expert.frame_stack, expert.privileged, expert._mean = 4, False, None
+    expert._envs, expert._frames = [None], [__import__("collections").deque(maxlen=4)]
+    KeptExpert.reset(expert, env, obs, info)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        mine = expert._policy_obs(obs, 0)
+        assert mine.shape == (4, 84, 84)
+        np.testing.assert_array_equal(mine, stacked[0])
+        a = int(rng.integers(env.action_space.n))
+        stacked, *_ = venv.step(np.array([a]))
+        obs, *_ = env.step(a)
+
+
+def test_atari_and_dmc_pixel_observations_tokenize():
+    from gato.tokenizers.spec import TimestepSpec
+
+    env = make_atari_env("Freeway", seed=0)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (84, 84, 1) and obs.dtype == np.uint8
+    assert isinstance(env.action_space, gym.spaces.Discrete)
+    spec = TimestepSpec(env.observation_space, env.action_space)
+    assert sum(f.num_patches for f in spec.obs_fields if f.kind == "image") == 36  # 84 padded to 96: 6x6
+
+    px = make_dmc_env("cartpole-balance", pixels=True, seed=1)
+    obs, _ = px.reset(seed=1)
+    assert obs.shape == (64, 64, 3) and obs.dtype == np.uint8 and obs.std() > 0
+    assert px.unwrapped.state.shape == (5,)
+    st = make_dmc_env("cartpole-balance", seed=1)
+    obs_state, _ = st.reset(seed=1)
+    np.testing.assert_array_equal(obs_state, px.unwrapped.state)  # same seed, same simulator state
+    spec = TimestepSpec(px.observation_space, px.action_space)
+    assert sum(f.num_patches for f in spec.obs_fields if f.kind == "image") == 16
+
+
+@pytest.mark.skipif(not (KEPT_DIR / TASK / "card.json").is_file(), reason="no kept InvertedPendulum expert")
+def test_kept_expert_collects_an_episode(tmp_path):
+    """A fresh clone collects with the kept expert, without training, and it beats random."""
+    from gato.data.collect import collect_task
+    from gato.data.store import read_card, task_dir_name
+
+    summary = collect_task(TASK, tmp_path, episodes=2, random_episodes=2, progress=False)
+    assert summary.error is None and summary.skipped is None
+    card = read_card(tmp_path / task_dir_name(TASK))
+    assert json.dumps(card)
+    kept = json.loads((KEPT_DIR / TASK / "card.json").read_text())
+    assert kept["expert_return_mean"] > 5 * kept["random_return_mean"]
