@@ -28,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ls = sub.add_parser("list", help="kept experts with their measured returns and training cost")
     ls.add_argument("--all", action="store_true", help="also list trainable tasks without a kept expert")
     ls.add_argument("--json", action="store_true")
+    ls.add_argument("--markdown", action="store_true", help="a Markdown table (the README's is this output)")
     e = sub.add_parser("eval", help="re-measure a kept expert against random")
     e.add_argument("task")
     e.add_argument("--episodes", type=int, default=20)
@@ -51,7 +52,10 @@ def _rows(include_missing: bool) -> list[dict]:
                     "env_steps": c["env_steps"],
                     "train_minutes": round(c["train_wall_s"] / 60, 1),
                     "expert_return": c.get("expert_return_mean"),
+                    "expert_std": c.get("expert_return_std"),
                     "random_return": c.get("random_return_mean"),
+                    "random_std": c.get("random_return_std"),
+                    "threads": c.get("train_threads"),
                     "eval_episodes": c.get("eval_episodes"),
                 }
             )
@@ -76,6 +80,21 @@ def run(args: argparse.Namespace) -> int:
         rows = _rows(args.all)
         if args.json:
             print(json.dumps(rows, indent=1))
+            return 0
+        if args.markdown:
+            print(
+                "| task | algorithm | env steps | training (min, threads) | expert return | random return | episodes |"
+            )
+            print("|---|---|---|---|---|---|---|")
+            for r in rows:
+                if not r["kept"]:
+                    print(f"| {r['task']} | {r['algorithm']} | – | not trained | – | – | – |")
+                    continue
+                print(
+                    f"| {r['task']} | {r['algorithm']} | {r['env_steps']:,} | {r['train_minutes']:.1f}, {r['threads']} "
+                    f"| {r['expert_return']:.1f} ± {r['expert_std']:.1f} | {r['random_return']:.1f} ± "
+                    f"{r['random_std']:.1f} | {r['eval_episodes']} |"
+                )
             return 0
         print(f"{'task':34s} {'algo':5s} {'env steps':>10s} {'train min':>9s} {'expert':>10s} {'random':>10s}")
         for r in rows:
