@@ -33,3 +33,21 @@ def machine_info(*, torch: bool = True, device: str | None = None, python: bool 
             info["gpu"] = _torch.cuda.get_device_name() if device.startswith("cuda") else None
     info["load_avg_1m"] = round(os.getloadavg()[0], 2)
     return info
+
+
+def matmul_peak_gflops(dtype: str = "bfloat16", n: int = 2048, seconds: float = 3.0) -> float:
+    """Best measured GFLOP/s of an ``n``×``n`` @ ``n``×``n`` matmul in ``dtype`` on torch's current threads: the
+    denominator of model FLOPs utilization (MFU). On CPU, bf16 matmuls run on AMX where the chip has it."""
+    import time
+
+    import torch as _torch
+
+    dt = getattr(_torch, dtype)
+    a, b = _torch.randn(n, n).to(dt), _torch.randn(n, n).to(dt)
+    a @ b  # warm-up: oneDNN picks its kernel on the first call
+    best, start = float("inf"), time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        t0 = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 / best / 1e9

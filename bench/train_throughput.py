@@ -11,6 +11,11 @@ vocabulary; the plain decoder projects every position and takes the cross-entrop
 Tokens/s use the median step time; steps of the two models alternate so that load from other processes
 on a shared machine affects both alike. The last stdout line is one JSON object with the figures and
 machine info.
+
+MFU (model FLOPs utilization) is the trunk's FLOPs per second divided by the best bf16 matmul rate measured
+in the same run (``_machine.matmul_peak_gflops``). Trunk FLOPs per token, fwd + bwd, follow the PaLM
+appendix B count: ``6 N + 12 L H Q T`` with N the transformer blocks' parameters (embeddings, patch stem
+and output projection excluded), L layers, H heads of size Q, T the sequence length.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from _machine import machine_info
+from _machine import machine_info, matmul_peak_gflops
 
 from gato.model import GatoModel, get_preset
 from gato.model.modeling_gato import Block
@@ -124,6 +129,10 @@ def main() -> None:
     )
     gato_s, plain_s = float(np.median(times["gato"])), float(np.median(times["plain"]))
     tokens = args.batch_size * args.seq_len
+    trunk_params = sum(p.numel() for p in gato.blocks.parameters())
+    flops_per_token = 6 * trunk_params + 12 * config.n_layer * config.n_head * config.head_dim * args.seq_len
+    peak = matmul_peak_gflops("bfloat16")
+    mfu = flops_per_token * tokens / gato_s / (peak * 1e9)
     target_frac = float(np.mean([b["loss_mask"][:, 1:].float().mean() for b in batches]))
     result = {
         "bench": "train_throughput",
@@ -135,6 +144,10 @@ def main() -> None:
         "gato_tokens_per_s": round(tokens / gato_s, 1),
         "plain_full_logits_tokens_per_s": round(tokens / plain_s, 1),
         "speedup": round(plain_s / gato_s, 3),
+        "trunk_params": trunk_params,
+        "trunk_flops_per_token": flops_per_token,
+        "bf16_matmul_peak_gflops": round(peak, 1),
+        "mfu": round(mfu, 4),
         "timed_steps": len(times["gato"]),
         "step_seconds": {k: [round(x, 3) for x in v] for k, v in times.items()},
         "machine": machine_info(),
@@ -143,6 +156,10 @@ def main() -> None:
         f"{args.preset} fwd+bwd bf16, batch {args.batch_size} x {args.seq_len}, {target_frac:.0%} targets: "
         f"gato (target-only logits) {result['gato_tokens_per_s']:.0f} tok/s, plain full-logits decoder "
         f"{result['plain_full_logits_tokens_per_s']:.0f} tok/s, ratio {result['speedup']:.2f}x"
+    )
+    print(
+        f"MFU {mfu:.1%}: trunk {flops_per_token * tokens / gato_s / 1e9:.1f} GFLOP/s against a measured bf16 "
+        f"matmul peak of {peak:.0f} GFLOP/s"
     )
     print(json.dumps(result))
 
