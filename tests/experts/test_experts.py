@@ -19,8 +19,14 @@ from gato.experts.zoo import get_spec  # noqa: E402
 TASK = "mujoco/InvertedPendulum-v5"
 
 
+SMALL = {"n_envs": 2, "hyperparameters": {"n_steps": 64, "batch_size": 64, "n_epochs": 2}}
+"""Rollouts of 128 steps, so that a budget of seconds spans several updates and periodic checkpoints."""
+
+
 def test_train_tiny_expert_end_to_end_then_resume(tmp_path):
-    card = train_expert(TASK, budget_minutes=0.04, out=tmp_path, keep=False, eval_episodes=2, progress=False)
+    card = train_expert(
+        TASK, budget_minutes=0.04, out=tmp_path, keep=False, eval_episodes=2, progress=False, overrides=SMALL
+    )
     export = tmp_path / TASK / "expert"
     assert (export / "policy.safetensors").is_file()
     on_disk = json.loads((export / "card.json").read_text())
@@ -29,11 +35,15 @@ def test_train_tiny_expert_end_to_end_then_resume(tmp_path):
         assert key in card, key
     assert card["eval_episodes"] == 2 and card["env_steps"] > 0
     assert card["spec"]["hyperparameters"]["learning_rate"] == pytest.approx(3e-4)
+    assert card["spec"]["hyperparameters"]["n_steps"] == 64 and card["spec"]["n_envs"] == 2  # overrides recorded
+    assert card["env_steps"] >= 2 * 128  # at least two updates happened
     first = json.loads((tmp_path / TASK / CKPT_META).read_text())
 
     # The budget is checked at every env step, so a run overshoots by at most one PPO update.
     budget = first["elapsed_s"] / 60 + 0.04
-    again = train_expert(TASK, budget_minutes=budget, out=tmp_path, keep=False, eval_episodes=2, progress=False)
+    again = train_expert(
+        TASK, budget_minutes=budget, out=tmp_path, keep=False, eval_episodes=2, progress=False, overrides=SMALL
+    )
     second = json.loads((tmp_path / TASK / CKPT_META).read_text())
     assert second["elapsed_s"] >= budget * 60 > first["elapsed_s"]  # resumed: the total budget, not a new one
     assert again["env_steps"] > card["env_steps"]
@@ -45,6 +55,54 @@ def test_train_tiny_expert_end_to_end_then_resume(tmp_path):
     a = expert.act(obs)
     assert a.shape == (1,) and a.dtype == np.float32 and -1 <= a[0] <= 1
     env.step(a)
+
+
+def test_checkpoint_round_trip_restores_weights_adam_and_normalization(tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    from gato.experts.train import _load_checkpoint, _save_checkpoint, make_training_env
+
+    spec = get_spec(TASK)
+    models = []
+    for seed in (0, 1):
+        venv = make_training_env(spec, seed)
+        models.append((PPO("MlpPolicy", venv, seed=seed, device="cpu", n_steps=64, batch_size=64, n_epochs=1), venv))
+    (a, va), (b, vb) = models
+    a.learn(256)
+    _save_checkpoint(a, va, tmp_path, elapsed=12.5)
+    meta = _load_checkpoint(b, vb, tmp_path)
+    assert meta["elapsed_s"] == 12.5 and b.num_timesteps == a.num_timesteps == 256
+    for (k, x), (_, y) in zip(a.policy.state_dict().items(), b.policy.state_dict().items()):
+        torch.testing.assert_close(x, y, rtol=0, atol=0, msg=k)
+    sa, sb = a.policy.optimizer.state_dict()["state"], b.policy.optimizer.state_dict()["state"]
+    assert sa.keys() == sb.keys() and len(sa) > 0
+    for i in sa:
+        for key in ("exp_avg", "exp_avg_sq", "step"):
+            torch.testing.assert_close(sa[i][key], sb[i][key], rtol=0, atol=0)
+    np.testing.assert_array_equal(va.obs_rms.mean, vb.obs_rms.mean)
+    np.testing.assert_array_equal(va.ret_rms.var, vb.ret_rms.var)
+    assert va.obs_rms.count == vb.obs_rms.count
+
+
+def test_kept_normalization_matches_vecnormalize(tmp_path):
+    """Act-time normalization is VecNormalize's (float64, epsilon 1e-8, clip 10) with the kept statistics."""
+    card = train_expert(
+        TASK, budget_minutes=0.01, out=tmp_path, keep=False, eval_episodes=1, progress=False, overrides=SMALL
+    )
+    assert card["spec"]["normalize_obs"]
+    from safetensors.numpy import load_file
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    export = tmp_path / TASK / "expert"
+    t = load_file(str(export / "policy.safetensors"))
+    vn = VecNormalize(DummyVecEnv([lambda: make_mujoco_env("InvertedPendulum-v5")]), training=False)
+    vn.obs_rms.mean, vn.obs_rms.var = t["obs_rms.mean"], t["obs_rms.var"]
+    expert = KeptExpert(export)
+    obs = np.random.default_rng(0).normal(scale=5.0, size=(50, 4))
+    mine = np.stack([expert._policy_obs(o, 0) for o in obs])
+    np.testing.assert_array_equal(mine, vn.normalize_obs(obs).astype(np.float32))
+    assert np.abs(mine).max() <= 10.0
 
 
 def test_bad_inputs_name_the_problem(tmp_path):
@@ -87,7 +145,13 @@ def test_frame_stack_matches_sb3_vecframestack():
     env = make_atari_env("Breakout")
     obs, info = env.reset(seed=5)
     expert = KeptExpert.__new__(KeptExpert)  # preprocessing only: no weights needed
-    expert.frame_stack, expert.privileged, expert._mean = 4, False, None
+    expert.frame_stack, expert.privileged, expert._mean, expert._seeded, expert._track_lives = (
+        4,
+        False,
+        None,
+        True,
+        False,
+    )
     expert._envs, expert._frames = [None], [__import__("collections").deque(maxlen=4)]
     KeptExpert.reset(expert, env, obs, info)
     rng = np.random.default_rng(0)
@@ -130,6 +194,5 @@ def test_kept_expert_collects_an_episode(tmp_path):
     summary = collect_task(TASK, tmp_path, episodes=2, random_episodes=2, progress=False)
     assert summary.error is None and summary.skipped is None
     card = read_card(tmp_path / task_dir_name(TASK))
-    assert json.dumps(card)
-    kept = json.loads((KEPT_DIR / TASK / "card.json").read_text())
-    assert kept["expert_return_mean"] > 5 * kept["random_return_mean"]
+    assert card["episodes"] == 2
+    assert card["mean_return"] > 5 * card["random_return"] > 0  # returns of the episodes just collected

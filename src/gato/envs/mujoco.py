@@ -91,11 +91,8 @@ class DMCEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        if seed is not None:  # the suite seeds its task at construction only
-            self._env = self._suite_load(task_kwargs={"random": int(seed)})
-            if self.pixels:
-                self._env.physics.model.vis.quality.shadowsize = 0
-                self._env.physics.model.vis.quality.offsamples = 0
+        if seed is not None:  # same draws as suite.load(task_kwargs={"random": seed}), without recompiling
+            self._env.task._random = np.random.RandomState(int(seed))
         self._t = 0
         return self._observe(self._env.reset()), {}
 
@@ -104,8 +101,10 @@ class DMCEnv(gym.Env):
         ts = self._env.step(a)
         self._t += 1
         obs = self._observe(ts)
-        # dm_env ends every suite episode by time limit (discount stays 1): a truncation, not a termination.
-        return obs, float(ts.reward or 0.0), False, bool(ts.last()), {}
+        # A suite episode that ends with discount 1 hit its time limit (truncation); discount 0 is a real end.
+        last = bool(ts.last())
+        terminated = last and float(ts.discount) == 0.0
+        return obs, float(ts.reward or 0.0), terminated, last and not terminated, {}
 
     def render(self) -> np.ndarray:
         return self._env.physics.render(PIXELS, PIXELS, camera_id=0)

@@ -156,8 +156,16 @@ def write_card(card: dict, out_dir: Path) -> None:
     tmp.replace(out_dir / CARD)
 
 
-@functools.cache
 def _load(path: str) -> tuple[dict, Any, np.ndarray | None, np.ndarray | None]:
+    """Card, policy and normalization statistics of a kept expert, cached per file version (a retrain in the same
+    process reloads)."""
+    d = Path(path)
+    st = (d / WEIGHTS).stat()
+    return _load_version(str(d), st.st_mtime_ns, st.st_size)
+
+
+@functools.cache
+def _load_version(path: str, mtime_ns: int, size: int) -> tuple[dict, Any, np.ndarray | None, np.ndarray | None]:
     from safetensors.torch import load_file
 
     d = Path(path)
@@ -176,8 +184,12 @@ class KeptExpert:
     """A kept expert with the :class:`~gato.envs.base.Expert` API, and ``act_batch`` for many envs at once.
 
     Observations are those of the task's Gato-facing env; the expert adds what it was trained with: the last
-    ``frame_stack`` frames (zeros before the first, as VecFrameStack), VecNormalize statistics, and, when
-    ``privileged``, the simulator state (``env.unwrapped.state``) instead of the observation (pixel tasks).
+    ``frame_stack`` frames (zeros before the first, as VecFrameStack, and again after a lost life, where training's
+    EpisodicLifeEnv ended an episode), VecNormalize statistics, and, when ``privileged``, the simulator state
+    (``env.unwrapped.state``) instead of the observation (pixel tasks).
+
+    Sampling (stochastic experts) uses ``seed``; without one, each ``reset`` draws the stream from the env's own
+    seeded generator, so an episode collected with ``reset(seed=s)`` is reproducible.
     """
 
     def __init__(self, path: str | Path, privileged: bool = False, seed: int | None = None, slots: int = 1):
@@ -186,12 +198,22 @@ class KeptExpert:
         self.frame_stack, self.deterministic = int(spec["frame_stack"]), bool(spec["deterministic"])
         self.privileged = privileged
         self.action_space = space_from_json(self.card["action_space"])
+        self._seeded = seed is not None
         self._rng = np.random.default_rng(seed)
+        self._track_lives = bool(spec.get("atari_training_wrappers", False))
         self._envs: list[gym.Env | None] = [None] * slots
+        self._lives = [0] * slots
         self._frames: list[deque] = [deque(maxlen=self.frame_stack) for _ in range(slots)]
 
     def reset(self, env: gym.Env, obs: Any, info: dict, slot: int = 0) -> None:
         self._envs[slot] = env
+        if not self._seeded:
+            self._rng = np.random.default_rng(int(env.unwrapped.np_random.integers(2**63)))
+        if self._track_lives:
+            self._lives[slot] = int(env.unwrapped.ale.lives())
+        self._clear_frames(slot, obs)
+
+    def _clear_frames(self, slot: int, obs: Any) -> None:
         frames = self._frames[slot]
         frames.clear()
         if self.frame_stack > 1:
@@ -206,14 +228,19 @@ class KeptExpert:
             if env is None:
                 raise ValueError("KeptExpert.act called before reset (a privileged expert reads the env)")
             obs = env.unwrapped.state
+        if self._track_lives and self._envs[slot] is not None:
+            lives = int(self._envs[slot].unwrapped.ale.lives())
+            if lives < self._lives[slot]:
+                self._clear_frames(slot, obs)
+            self._lives[slot] = lives
         if self.frame_stack > 1:
             self._frames[slot].append(np.asarray(obs))
             x = np.concatenate(list(self._frames[slot]), axis=-1)  # (H, W, stack), newest last
             return np.transpose(x, (2, 0, 1))  # channel-first, as VecTransposeImage fed the policy
-        x = np.asarray(obs, np.float32)
+        x = np.asarray(obs, np.float64)  # VecNormalize normalizes in float64; the policy casts to float32
         if self._mean is not None:
-            x = np.clip((x - self._mean) / np.sqrt(self._var + NORM_EPS), -CLIP_OBS, CLIP_OBS).astype(np.float32)
-        return x
+            x = np.clip((x - self._mean) / np.sqrt(self._var + NORM_EPS), -CLIP_OBS, CLIP_OBS)
+        return x.astype(np.float32)
 
     def act_batch(self, observations: list[Any], slots: list[int]) -> list[Any]:
         import torch

@@ -11,6 +11,7 @@ both on the task's Gato-facing env (full games, unclipped rewards).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import platform
 import time
@@ -83,23 +84,33 @@ def _save_checkpoint(model, venv, run_dir: Path, elapsed: float) -> None:
     if ret is not None and getattr(venv, "norm_reward", False):
         tensors["ret_rms.mean"], tensors["ret_rms.var"] = torch.as_tensor(ret.mean), torch.as_tensor(ret.var)
         tensors["ret_rms.count"] = torch.tensor(float(ret.count), dtype=torch.float64)
-    tmp = run_dir / (CKPT + ".tmp")
-    save_file(tensors, str(tmp))
-    tmp.replace(run_dir / CKPT)
     meta = {
         "num_timesteps": int(model.num_timesteps),
         "elapsed_s": float(elapsed),
         "param_groups": [{k: v for k, v in g.items() if k != "params"} for g in opt["param_groups"]],
     }
-    (run_dir / (CKPT_META + ".tmp")).write_text(json.dumps(meta, indent=1, default=float))
+    text = json.dumps(meta, indent=1, default=float)
+    tmp = run_dir / (CKPT + ".tmp")
+    save_file(tensors, str(tmp), metadata={"meta": text})  # one file: weights and counters replaced together
+    tmp.replace(run_dir / CKPT)
+    (run_dir / (CKPT_META + ".tmp")).write_text(text)  # a readable copy
     (run_dir / (CKPT_META + ".tmp")).replace(run_dir / CKPT_META)
+
+
+def read_checkpoint_meta(run_dir: Path) -> dict:
+    """Counters of the checkpoint in ``run_dir`` (from the safetensors file itself; older ones: the JSON copy)."""
+    from safetensors import safe_open
+
+    with safe_open(str(run_dir / CKPT), "pt") as f:
+        md = f.metadata() or {}
+    return json.loads(md["meta"]) if "meta" in md else json.loads((run_dir / CKPT_META).read_text())
 
 
 def _load_checkpoint(model, venv, run_dir: Path) -> dict:
     from safetensors.torch import load_file
 
     t = load_file(str(run_dir / CKPT))
-    meta = json.loads((run_dir / CKPT_META).read_text())
+    meta = read_checkpoint_meta(run_dir)
     load_unique_state(model.policy, {k[7:]: v for k, v in t.items() if k.startswith("policy.")})
     opt = model.policy.optimizer.state_dict()
     for idx in opt["state"] or range(len(opt["param_groups"][0]["params"])):
@@ -125,9 +136,13 @@ def train_expert(
     eval_episodes: int = 20,
     checkpoint_every_s: float = 60.0,
     progress: bool = True,
+    overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) ``task``'s expert until ``budget_minutes`` of training wall time in total, export
-    it to ``<out>/<task>/expert`` (and to the kept folder when ``keep``), measure it, and return its card."""
+    it to ``<out>/<task>/expert`` (and to the kept folder when ``keep``), measure it, and return its card.
+
+    ``overrides`` replaces :class:`~gato.experts.zoo.ExpertSpec` fields (e.g. ``{"n_envs": 2}``) or, under
+    ``"hyperparameters"``, single hyperparameters; the card records the spec actually used."""
     import stable_baselines3 as sb3
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
@@ -136,17 +151,23 @@ def train_expert(
     from gato.experts.evaluate import evaluate_returns
 
     spec = get_spec(task)
+    if overrides:
+        hyper = {**spec.hyperparameters, **overrides.get("hyperparameters", {})}
+        spec = dataclasses.replace(spec, **{k: v for k, v in overrides.items() if k != "hyperparameters"},
+                                   hyperparameters=hyper)  # fmt: skip
     budget_s = 60.0 * (spec.default_budget_minutes if budget_minutes is None else budget_minutes)
     if budget_s <= 0:
         raise ValueError(f"budget_minutes must be > 0, got {budget_minutes}")
     run_dir = Path(out) / task
     run_dir.mkdir(parents=True, exist_ok=True)
-    venv = make_training_env(spec, seed)
+    resumed_at = read_checkpoint_meta(run_dir)["num_timesteps"] if (run_dir / CKPT).is_file() else 0
+    # A resumed run must not replay the first run's episode seeds and RNG streams: offset them by the steps done.
+    venv = make_training_env(spec, seed + resumed_at)
     algo = getattr(sb3, spec.algorithm)
     model = algo(
         spec.policy,
         venv,
-        seed=seed,
+        seed=seed + resumed_at,
         device="cpu",
         verbose=0,
         policy_kwargs=sb3_policy_kwargs(spec.policy_kwargs),
@@ -191,10 +212,13 @@ def train_expert(
     try:
         if elapsed0 < budget_s:
             model.learn(total_timesteps=10**12, callback=cb, reset_num_timesteps=False)
+    except KeyboardInterrupt:  # keep what was learnt; an exception instead keeps the last periodic checkpoint
+        _save_checkpoint(model, venv, run_dir, elapsed0 + time.monotonic() - start)
+        raise
     finally:
         cb.bar.close()
-        _save_checkpoint(model, venv, run_dir, elapsed0 + time.monotonic() - start)
-    meta = json.loads((run_dir / CKPT_META).read_text())
+    _save_checkpoint(model, venv, run_dir, elapsed0 + time.monotonic() - start)
+    meta = read_checkpoint_meta(run_dir)
     train_returns = [float(e["r"]) for e in (model.ep_info_buffer or [])]
 
     obs_space = venv.observation_space
