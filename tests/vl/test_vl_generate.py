@@ -168,3 +168,22 @@ def test_text_windows_budget_cuts_a_document_at_a_line_break(vl_tok):
     scored = sum(int(w.loss_mask.sum()) for w in ws)
     assert scored == len(vl_tok.encode(prefix))  # the prefix's ids, not the EOS after the cut
     assert isinstance(ws[0], TokenSequence)
+
+
+def test_unk_and_bos_are_never_generated(model, vl_tok):
+    """<unk> decodes as '⁇': even a model that prefers it, sampled hot, never emits it through generate_text."""
+    m = GatoModel(model.config).eval()
+    m.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        m.ln_f.bias.normal_(0, 1)
+        m.embed.wte.weight[vl_tok.unk_id] = 5 * m.ln_f.bias
+        m.embed.wte.weight[vl_tok.bos_id] = 5 * m.ln_f.bias
+    prompts = _prompts(vl_tok)
+    kw = dict(eos_id=vl_tok.eos_id, text_vocab=vl_tok.vocab_size, max_new_tokens=10)
+    assert vl_tok.unk_id in generate(m, prompts, **kw)[0]  # unbanned, the model emits it
+    out = generate(m, prompts, banned_ids=[vl_tok.unk_id, vl_tok.bos_id], temperature=2.0,
+                   generators=row_generators(0, len(prompts)), **kw)  # fmt: skip
+    assert not {vl_tok.unk_id, vl_tok.bos_id} & set(np.concatenate([np.asarray(g) for g in out]).tolist())
+    assert all("⁇" not in t for t in generate_text(Generator(m, vl_tok), prompts, temperature=2.0, seed=0))
+    with pytest.raises(ValueError, match="exclude eos_id"):
+        generate(m, prompts, banned_ids=[vl_tok.eos_id], **kw)

@@ -30,17 +30,11 @@ from gato.envs.base import Task
 DOMAIN = "atari"
 
 ATARI_GAMES: tuple[str, ...] = (
-    "Breakout",
-    "Freeway",
-    "KungFuMaster",
-    "RoadRunner",
-    "Krull",
-    "Qbert",
-    "Amidar",
-    "Boxing",
-)
-"""Games registered. Chosen as those where PPO makes measurable progress within ~10^5 agent steps
-(Kaiser et al. 2020, table 1: PPO at 100k steps), which is what a CPU budget of minutes affords."""
+    "Breakout", "Freeway", "KungFuMaster", "Krull", "Qbert", "Amidar", "Enduro", "SpaceInvaders",
+)  # fmt: skip
+"""Games registered: ones where PPO makes measurable progress within ~10^5 agent steps (Kaiser et al. 2020,
+table 1, PPO at 100k steps), which is what a CPU budget of minutes affords. RoadRunner was tried and dropped:
+after 102k steps (9 min) its expert scored 0.0 against random's 20.0."""
 
 MAX_EPISODE_STEPS = 27_000
 """108,000 frames at action repeat 4: the ALE v5 default cap."""

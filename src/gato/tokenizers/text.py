@@ -41,6 +41,11 @@ class TextTokenizer:
     def bos_id(self) -> int:
         return int(self._sp.bos_id())
 
+    @property
+    def unk_id(self) -> int:
+        """Id of ``<unk>`` (decodes as "⁇"); generation never samples it. -1 when the model has none."""
+        return int(self._sp.unk_id())
+
     def encode(self, text: str) -> np.ndarray:
         if not isinstance(text, str):
             raise ValueError(f"text must be str, got {type(text).__name__}")

@@ -127,13 +127,15 @@ def generate(
     generators: list[torch.Generator] | None = None,
     use_cache: bool = True,
     stop: Callable[[int, list[int]], bool] | None = None,
+    banned_ids: Sequence[int] = (),
 ) -> list[list[int]]:
     """Continue each prompt with text ids (module docstring); returns the ids per prompt, EOS excluded.
     ``model`` should be in eval mode (no dropout or stochastic depth).
 
     ``text_vocab``: sampled ids lie in ``[0, text_vocab)`` (use the tokenizer's ``vocab_size``; it must
     contain ``eos_id``). ``generators``: one per prompt for reproducible sampling. ``stop(row, ids)`` is
-    called after each new token of an unfinished row; True ends that row (its ids are kept as they are)."""
+    called after each new token of an unfinished row; True ends that row (its ids are kept as they are).
+    ``banned_ids``: text ids never sampled (``generate_text`` bans the tokenizer's ``<unk>`` and BOS)."""
     if not prompts:
         return []
     if not 0 < text_vocab <= TEXT_VOCAB:
@@ -149,6 +151,9 @@ def generate(
         raise ValueError(f"prompt {empty[0]} is empty: generation needs at least one context token")
     if generators is not None and len(generators) != len(prompts):
         raise ValueError(f"{len(generators)} generators for {len(prompts)} prompts")
+    banned = sorted({int(b) for b in banned_ids if b >= 0})
+    if eos_id in banned or any(b >= text_vocab for b in banned):
+        raise ValueError(f"banned_ids {banned} must lie in [0, {text_vocab}) and exclude eos_id {eos_id}")
     device = next(model.parameters()).device
     n = len(prompts)
     out: list[list[int]] = [[] for _ in range(n)]
@@ -162,6 +167,9 @@ def generate(
     else:
         logits = _full_logits(model, prompts, out, device)
     for step in range(max_new_tokens):
+        if banned:
+            logits = logits.clone()
+            logits[..., banned] = float("-inf")
         ids = sample_restricted(logits, 0, text_vocab, temperature=temperature, generators=generators).cpu()
         for i in np.flatnonzero(~done):
             t = int(ids[i])
@@ -211,7 +219,8 @@ def generate_text(
     for a in range(0, len(prompts), max(1, batch_size)):
         chunk = prompts[a : a + batch_size]
         ids = generate(gen.model, chunk, eos_id=tok.eos_id, text_vocab=tok.vocab_size, max_new_tokens=max_new_tokens,
-                       temperature=temperature, generators=row_generators(seed, len(chunk), a), stop=stop)  # fmt: skip
+                       temperature=temperature, generators=row_generators(seed, len(chunk), a), stop=stop,
+                       banned_ids=[i for i in (getattr(tok, "unk_id", -1), tok.bos_id) if i != tok.eos_id])  # fmt: skip
         for row in ids:
             text = tok.decode(row)
             if stop_text and stop_text in text:
