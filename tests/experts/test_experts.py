@@ -196,3 +196,28 @@ def test_kept_expert_collects_an_episode(tmp_path):
     card = read_card(tmp_path / task_dir_name(TASK))
     assert card["episodes"] == 2
     assert card["mean_return"] > 5 * card["random_return"] > 0  # returns of the episodes just collected
+
+
+@pytest.mark.parametrize("task_id", ["atari/Breakout", "dmc-pixels/cartpole-balance"])
+def test_kept_image_experts_collect_frames(tmp_path, task_id):
+    """Kept CNN (frame-stacking) and privileged state experts drive collection of image-observation tasks."""
+    import dataclasses
+
+    from gato.data import registry
+    from gato.data.workers import Job, run_episode
+
+    task = registry.get_task(task_id)
+    if task.make_expert is None:
+        pytest.skip(f"no kept expert for {task_id}")
+    task = dataclasses.replace(task, max_episode_steps=300) if task_id.startswith("atari") else task  # seconds
+    env = task.make_env()
+    ep = run_episode(task, env, Job("expert", 0, seed=11))
+    frames = next(iter(ep.observations.values()))
+    assert frames.dtype == np.uint8 and frames.shape[1:] == env.observation_space.shape
+    assert len(ep.rewards) == len(frames) - 1 > 0
+    if task_id.startswith("atari"):
+        again = run_episode(task, task.make_env(), Job("expert", 0, seed=11))
+        np.testing.assert_array_equal(again.rewards, ep.rewards)  # reproducible from the job's seed alone
+    else:
+        rnd = run_episode(task, task.make_env(), Job("random", 1, seed=11))
+        assert ep.rewards.sum() > rnd.rewards.sum() + 100  # measured ~812 vs ~345 over 20 episodes

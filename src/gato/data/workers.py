@@ -11,6 +11,7 @@ Preparing a task (importing its domain, building the env) has its own generous l
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import time
 import traceback
 from collections.abc import Callable
@@ -96,6 +97,10 @@ def run_episode(task, env, job: Job):
 
 def _worker_main(conn) -> None:
     init_worker()  # dies with the parent: a SIGKILLed ``gato collect`` leaves no orphan in a hanging expert
+    # One env per worker, several workers per machine: a neural expert (gato.experts) runs batch-1 inference,
+    # where extra intra-op threads only contend (measured: 300 Breakout steps 5.3 s on 1 thread, 39.6 s on 2
+    # while another job ran). Set before anything imports torch; an explicit OMP_NUM_THREADS wins.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     from gato.data.registry import get_task
 
     task = env = None
