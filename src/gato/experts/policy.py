@@ -207,7 +207,7 @@ class KeptExpert:
 
     def reset(self, env: gym.Env, obs: Any, info: dict, slot: int = 0) -> None:
         self._envs[slot] = env
-        if not self._seeded:
+        if not self._seeded and not self.deterministic:  # a deterministic expert leaves the env's stream alone
             self._rng = np.random.default_rng(int(env.unwrapped.np_random.integers(2**63)))
         if self._track_lives:
             self._lives[slot] = int(env.unwrapped.ale.lives())
