@@ -173,6 +173,7 @@ def test_atari_and_dmc_pixel_observations_tokenize():
     assert isinstance(env.action_space, gym.spaces.Discrete)
     spec = TimestepSpec(env.observation_space, env.action_space)
     assert sum(f.num_patches for f in spec.obs_fields if f.kind == "image") == 36  # 84 padded to 96: 6x6
+    assert spec.tokens_per_timestep == 38  # 36 patches, separator, one action
 
     px = make_dmc_env("cartpole-balance", pixels=True, seed=1)
     obs, _ = px.reset(seed=1)
@@ -183,6 +184,7 @@ def test_atari_and_dmc_pixel_observations_tokenize():
     np.testing.assert_array_equal(obs_state, px.unwrapped.state)  # same seed, same simulator state
     spec = TimestepSpec(px.observation_space, px.action_space)
     assert sum(f.num_patches for f in spec.obs_fields if f.kind == "image") == 16
+    assert spec.tokens_per_timestep == 18
 
 
 @pytest.mark.skipif(not (KEPT_DIR / TASK / "card.json").is_file(), reason="no kept InvertedPendulum expert")

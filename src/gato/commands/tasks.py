@@ -13,6 +13,9 @@ HELP = "list registered tasks: id, domain, expert availability, max steps, notes
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("patterns", nargs="*", default=["all"], help="'all' (default), 'DOMAIN/*' or task ids")
     parser.add_argument("--json", action="store_true", help="print one JSON list instead of a table")
+    parser.add_argument("--tokens", action="store_true",
+                        help="also build each env and report Gato tokens per timestep (text excluded) and how many "
+                        "whole timesteps fit in a 1024-token context")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,13 +48,23 @@ def run(args: argparse.Namespace) -> int:
                 "tags": list(t.tags),
             }
         )
+        if args.tokens:
+            from gato.tokenizers.spec import TimestepSpec
+
+            env = t.make_env()
+            spec = TimestepSpec(env.observation_space, env.action_space)
+            env.close()
+            rows[-1]["tokens_per_timestep"] = spec.tokens_per_timestep
+            rows[-1]["timesteps_in_1024"] = 1024 // spec.tokens_per_timestep
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
-        print(f"{'id':48s} {'domain':10s} {'expert':6s} {'max steps':>9s}  notes")
+        tok_head = f" {'tok/step':>8s} {'in 1024':>7s}" if args.tokens else ""
+        print(f"{'id':48s} {'domain':10s} {'expert':6s} {'max steps':>9s}{tok_head}  notes")
         for r in rows:
             expert = "yes" if r["expert"] else "no"
-            print(f"{r['id']:48s} {r['domain']:10s} {expert:6s} {r['max_episode_steps']:9d}  {r['notes']}")
+            tok = f" {r['tokens_per_timestep']:8d} {r['timesteps_in_1024']:7d}" if args.tokens else ""
+            print(f"{r['id']:48s} {r['domain']:10s} {expert:6s} {r['max_episode_steps']:9d}{tok}  {r['notes']}")
         print(f"{len(rows)} tasks, {sum(r['expert'] for r in rows)} with an expert", file=sys.stderr)
     for msg in failed:
         print(f"error: {msg}", file=sys.stderr)

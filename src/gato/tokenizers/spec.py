@@ -149,6 +149,13 @@ class TimestepSpec:
         fixed = sum(f.num_patches if f.kind == "image" else f.size for f in self.obs_fields if f.kind != "text")
         if fixed > C.MAX_OBS_POSITION:
             raise ValueError(f"observation needs {fixed} tokens per timestep, more than {C.MAX_OBS_POSITION}")
+        self.num_obs_tokens = fixed
+        """Observation tokens per timestep, text fields excluded (their length varies)."""
+
+    @property
+    def tokens_per_timestep(self) -> int:
+        """Observation (text excluded) + separator + action tokens: one timestep's length in the context."""
+        return self.num_obs_tokens + 1 + self.num_action_tokens
 
     def to_dict(self) -> dict:
         return {"observation": [asdict(f) for f in self.obs_fields], "action": [asdict(f) for f in self.action_fields]}
