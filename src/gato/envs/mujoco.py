@@ -69,8 +69,7 @@ class DMCEnv(gym.Env):
         if (domain, task) not in suite.ALL_TASKS:
             raise ValueError(f"name={name!r} is not a DM Control suite task 'domain-task'")
         self.name, self.pixels, self.render_mode = name, pixels, render_mode
-        self._suite_load = functools.partial(suite.load, domain, task)
-        self._env = self._suite_load(task_kwargs={"random": seed})
+        self._env = suite.load(domain, task, task_kwargs={"random": seed})
         if pixels:  # 5x faster software rendering (see module docstring)
             self._env.physics.model.vis.quality.shadowsize = 0
             self._env.physics.model.vis.quality.offsamples = 0
@@ -80,7 +79,6 @@ class DMCEnv(gym.Env):
         self.state_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         self.observation_space = gym.spaces.Box(0, 255, (PIXELS, PIXELS, 3), np.uint8) if pixels else self.state_space
         self.state = np.zeros(dim, np.float32)
-        self._t = 0
 
     def _flat(self, obs: dict) -> np.ndarray:
         return np.concatenate([np.asarray(v, np.float32).ravel() for v in obs.values()])
@@ -93,13 +91,11 @@ class DMCEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:  # same draws as suite.load(task_kwargs={"random": seed}), without recompiling
             self._env.task._random = np.random.RandomState(int(seed))
-        self._t = 0
         return self._observe(self._env.reset()), {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = np.clip(np.asarray(action, np.float64).reshape(self.action_space.shape), -1.0, 1.0)
         ts = self._env.step(a)
-        self._t += 1
         obs = self._observe(ts)
         # A suite episode that ends with discount 1 hit its time limit (truncation); discount 0 is a real end.
         last = bool(ts.last())
@@ -134,12 +130,12 @@ def make_dmc_env(name: str, pixels: bool = False, seed: int | None = None, rende
 def _task(tid: str, make_env, steps: int, expert_of: str, tags: tuple[str, ...]) -> Task:
     from gato.experts.policy import kept_expert_factory
 
-    factory = kept_expert_factory(expert_of)
-    note = "PPO expert trained here (gato experts)" if factory else f"no kept expert: gato experts train {expert_of}"
-    if expert_of != tid and factory:
-        note = f"privileged state expert of {expert_of}"
-    if expert_of != tid:
-        factory = kept_expert_factory(expert_of, privileged=True)
+    privileged = expert_of != tid  # a pixel task acted by its state task's expert
+    factory = kept_expert_factory(expert_of, privileged=privileged)
+    if factory is None:
+        note = f"no kept expert: gato experts train {expert_of}"
+    else:
+        note = f"privileged state expert of {expert_of}" if privileged else "PPO expert trained here (gato experts)"
     return Task(
         id=tid,
         make_env=make_env,

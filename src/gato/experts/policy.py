@@ -38,13 +38,14 @@ def kept_expert_factory(task: str, privileged: bool = False):
     return functools.partial(KeptExpert, d, privileged)
 
 
-def _bf16_nature_cnn():
+@functools.cache
+def bf16_nature_cnn_class():
+    """SB3's NatureCNN under bf16 autocast on CPU, returning float32 features (see :mod:`gato.experts.zoo`); built
+    on first use so that importing this module does not import torch."""
     import torch
     from stable_baselines3.common.torch_layers import NatureCNN
 
     class BF16NatureCNN(NatureCNN):
-        """NatureCNN under bf16 autocast on CPU, returning float32 features (see :mod:`gato.experts.zoo`)."""
-
         def forward(self, observations: torch.Tensor) -> torch.Tensor:
             if observations.device.type != "cpu":
                 return super().forward(observations)
@@ -52,11 +53,6 @@ def _bf16_nature_cnn():
                 return super().forward(observations).float()
 
     return BF16NatureCNN
-
-
-@functools.cache
-def bf16_nature_cnn_class():
-    return _bf16_nature_cnn()
 
 
 def sb3_policy_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:

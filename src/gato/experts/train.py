@@ -160,7 +160,8 @@ def train_expert(
         raise ValueError(f"budget_minutes must be > 0, got {budget_minutes}")
     run_dir = Path(out) / task
     run_dir.mkdir(parents=True, exist_ok=True)
-    resumed_at = read_checkpoint_meta(run_dir)["num_timesteps"] if (run_dir / CKPT).is_file() else 0
+    resuming = (run_dir / CKPT).is_file()
+    resumed_at = read_checkpoint_meta(run_dir)["num_timesteps"] if resuming else 0
     # A resumed run must not replay the first run's episode seeds and RNG streams: offset them by the steps done.
     venv = make_training_env(spec, seed + resumed_at)
     algo = getattr(sb3, spec.algorithm)
@@ -174,7 +175,7 @@ def train_expert(
         **spec.hyperparameters,
     )
     elapsed0 = 0.0
-    if (run_dir / CKPT).is_file():
+    if resuming:
         elapsed0 = float(_load_checkpoint(model, venv, run_dir)["elapsed_s"])
         print(
             f"[experts] resuming {task} at {model.num_timesteps} steps, {elapsed0 / 60:.1f} of "
