@@ -24,18 +24,19 @@ def _demo(spec, steps, seed=0):
 
 
 @torch.no_grad()
-def _reference(model, trace, parallel=False):
-    """Largest |cached - recomputed| logit over every sampled token of a trace."""
-    worst = 0.0
-    for _, window, logits in trace:
+def _reference(model, policy, parallel=False):
+    """Largest |cached - recomputed| logit over every sampled token of a policy's trace (the policy
+    projects onto action ids ``[vocab_lo, vocab_hi)`` only)."""
+    worst, a, b = 0.0, policy.vocab_lo, policy.vocab_hi
+    for _, window, logits in policy.trace:
         batch = collate([window], len(window), train=False)
         if parallel:
-            a = logits.shape[0]
+            n_act = logits.shape[0]
             batch["loss_mask"] = torch.zeros_like(batch["valid"])
-            batch["loss_mask"][0, -a:] = True
-            ref = model(batch, logits="targets").logits
+            batch["loss_mask"][0, -n_act:] = True
+            ref = model(batch, logits="targets").logits[:, a:b]
         else:
-            ref = model(batch, logits="last").logits[0]
+            ref = model(batch, logits="last").logits[0, a:b]
         worst = max(worst, float((ref - logits).abs().max()))
     return worst
 
@@ -62,7 +63,7 @@ def test_cached_logits_equal_full_recompute_across_overflow_and_reset(debug_mode
     assert policy.stats["prefills"] >= 3  # the window overflowed and was re-prefilled several times
     assert policy.stats["prompt_installs"] >= 2  # resets reused the cached prompt
     assert len(policy.trace) == 25 * 3 * 3
-    assert _reference(debug_model, policy.trace) < 1e-4
+    assert _reference(debug_model, policy) < 1e-4
 
 
 def test_cache_and_no_cache_policies_act_identically(debug_model):
@@ -89,10 +90,12 @@ def test_parallel_action_sampling_matches_autoregressive_on_a_zero_action_model(
     np.testing.assert_allclose(np.stack([np.stack(a) for a in runs[True][0]]),
                                np.stack([np.stack(a) for a in runs[False][0]]))  # fmt: skip
     par = runs[True][1]
-    assert par.stats["forwards"] == 15  # one forward per step, re-prefills included
-    assert runs[False][1].stats["forwards"] == 15 * 3  # autoregressive: one per action token
+    steps = par.stats["forwards"] - par.stats["prefill_forwards"]
+    assert steps == 15  # one forward per step, besides the prompt's and the re-prefills'
+    auto = runs[False][1].stats
+    assert auto["forwards"] - auto["prefill_forwards"] == 15 * 3  # autoregressive: one per action token
     assert par.stats["prefills"] >= 2
-    assert _reference(zero_action_model, par.trace, parallel=True) < 1e-4
+    assert _reference(zero_action_model, par, parallel=True) < 1e-4
 
 
 def test_parallel_actions_need_a_zero_action_model(debug_model):
@@ -127,8 +130,9 @@ def test_rows_of_different_tasks_and_text_lengths_share_one_cache(debug_model):
         if t == 6:
             policy.release([2])  # row 2 goes idle, then starts an episode of the other task
             policy.reset([2], "box")
-    assert policy.stats["prefills"] >= 2 and policy.stats["prompt_installs"] >= 1
-    assert _reference(debug_model, policy.trace) < 1e-4
+    assert policy.stats["cuts"] >= 2 and policy.stats["prompt_installs"] >= 1
+    assert policy.stats["compactions"] >= 1  # padding slots of the shorter rows were freed
+    assert _reference(debug_model, policy) < 1e-4
 
 
 ranges = st.integers(1, 6)
@@ -170,3 +174,26 @@ def test_prompt_plus_one_step_must_fit(debug_model):
     policy = GatoPolicy(debug_model, spec, prompt=_demo(spec, 7), max_context=60)
     with pytest.raises(ValueError, match="exceed max_context"):
         policy.act(np.zeros(4, np.float32))
+
+
+def test_a_rows_window_does_not_depend_on_the_batch(debug_model):
+    """A row is cut only by its own sizes: beside rows with longer steps it keeps the same windows (and
+    acts the same) as alone, and only the rows that overflow are re-prefilled."""
+    long_obs = gym.spaces.Box(-np.inf, np.inf, (20,), np.float32)  # 20 + 1 + 3 = 24 tokens per step
+    specs = {"box": TimestepSpec(OBS, ACT), "long": TimestepSpec(long_obs, ACT)}
+    ctx = {k: TaskContext(s, None) for k, s in specs.items()}
+    alone = BatchedPolicy(debug_model, ctx, batch_size=1, max_context=64)
+    mixed = BatchedPolicy(debug_model, ctx, batch_size=3, max_context=64, trace=True)
+    alone.reset([0], "box")
+    mixed.reset([0], "box")
+    mixed.reset([1, 2], "long")
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        box = rng.normal(size=4).astype(np.float32)
+        a = alone.step({0: box})[0]
+        m = mixed.step({0: box, 1: rng.normal(size=20).astype(np.float32), 2: rng.normal(size=20).astype(np.float32)})
+        np.testing.assert_array_equal(a, m[0])
+        np.testing.assert_array_equal(alone.window(0).tokens, mixed.window(0).tokens)
+    assert alone.stats["cuts"] == 3  # 8-token steps: at step 8 (64 + 7 > 64 tokens), then every 5 steps
+    assert mixed.stats["cuts"] > alone.stats["cuts"] and mixed.stats["compactions"] >= 1
+    assert _reference(debug_model, mixed) < 1e-4

@@ -106,3 +106,36 @@ def test_cache_batch_size_mismatch_raises():
     model, batch = _setup()
     with pytest.raises(ValueError, match="batch size"):
         model(columns(batch, 0, 4), cache=model.new_cache(2, 16), logits="last")
+
+
+def test_compact_and_write_row_keep_logits_exact():
+    model, batch = _setup(seed=5)
+    with torch.no_grad():
+        ref_cache = model.new_cache(3, 64)
+        model(columns(batch, 0, 12), cache=ref_cache, logits="none")
+        row1 = ref_cache.rows_keys(1)
+        ref = model(columns(batch, 12, 20), cache=ref_cache, logits="all").logits
+        cache = model.new_cache(3, 64)
+        model(columns(batch, 0, 12), cache=cache, logits="none")
+        junk = columns(batch, 30, 36)  # padding slots between the prefix and the chunk
+        junk["valid"] = torch.tensor([[False] * 6, [True] * 6, [False] * 6])
+        model(junk, cache=cache, logits="none")
+        cache.reset_rows(torch.tensor([False, True, False]))
+        cache.write_row(1, *row1)  # row 1: its own 12 tokens again, in other columns
+        assert cache.length == 18 and int(cache.key_valid[:, :18].sum()) == 36
+        cache.compact()
+        assert cache.length == 12 and cache.key_valid[:, :12].all()
+        got = model(columns(batch, 12, 20), cache=cache, logits="all").logits
+    torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="max_len"):
+        cache.write_row(0, torch.zeros(3, 4, 65, 8), torch.zeros(3, 4, 65, 8))
+
+
+def test_vocab_range_projects_onto_a_slice_of_the_vocabulary():
+    model, batch = _setup(seed=6)
+    with torch.no_grad():
+        full = model(batch, logits="last").logits
+        part = model(batch, logits="last", vocab_range=(100, 164)).logits
+        torch.testing.assert_close(part, full[:, 100:164], atol=1e-5, rtol=1e-5)
+        with pytest.raises(ValueError, match="vocab_range"):
+            model(batch, logits="last", vocab_range=(5, model.config.vocab_size + 1))

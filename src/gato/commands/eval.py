@@ -37,6 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--envs-per-worker", type=int, default=1, help="environments per worker process / Ray actor")
     a("--tokenizer", default=None, help="SentencePiece model for text observations (default: the checkpoint's)")
     a("--device", default="cpu", help="torch device of the model")
+    a(
+        "--precision",
+        choices=("bf16", "fp32"),
+        default="bf16",
+        help="bf16: forwards under bf16 autocast (as in training) with bf16 KV caches; fp32: exact reference",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         timeout_s=args.timeout_s, video=args.video, video_episodes=args.video_episodes,
         max_context=args.max_context, prompt_tokens=args.prompt_tokens, prompt_from=args.prompt_from,
         reference_episodes=args.reference_episodes, backend=args.backend, envs_per_worker=args.envs_per_worker,
-        tokenizer=args.tokenizer, device=args.device,
+        tokenizer=args.tokenizer, device=args.device, precision=args.precision,
     )  # fmt: skip
     info = run_suite(cfg, log=lambda m: print(m, flush=True))
     print(f"\n{'task':40s} {'eps':>4s} {'mean return':>12s} {'normalized':>11s} {'failures':>8s}")

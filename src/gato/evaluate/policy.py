@@ -11,16 +11,20 @@ one-token forward. Gato has no global position embedding (appendix C.3), so a to
 only on the tokens it attends to, never on where the window starts, and rows of different lengths share one
 cache through ``valid=False`` padding slots that no later token attends to.
 
-Window overflow (defined behaviour). The context never exceeds ``max_context`` tokens. When the next step
-would not fit, the oldest *whole* timesteps of the episode are dropped until the episode part holds at most
-``overflow_keep`` of the room the prompt leaves (so re-prefills are rare, not one per step), and the cache is
-RE-PREFILLED over the retained window. Logits therefore always equal a full recompute over the same window
-(tested). This matches training, which sees windows that start at arbitrary timestep boundaries with
+Window overflow (defined behaviour). A row's context never exceeds ``max_context`` tokens. When its next
+step would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at
+most ``overflow_keep`` of the room the prompt leaves (so re-prefills are rare, not one per step), and that
+row alone is RE-PREFILLED over its retained window: the task's cached prompt keys/values, then one forward
+over the kept timesteps of just the rows that were cut. Logits therefore always equal a full recompute over
+the same window (tested), and a row's window depends only on its own episode, never on which tasks share
+the batch. This matches training, which sees windows that start at arbitrary timestep boundaries with
 positions local to each timestep. The prompt is always kept: prompted training sequences (§2.3) are a
 prompt followed by a window of the episode, and a policy that forgets its demonstration stops being
 prompted. The paper deployed with Transformer-XL memory instead (§2.4), whose logits match no recompute.
+Re-prefilling one row instead of the batch matters when tasks differ in step length: a BabyAI row (156
+tokens per step) overflows every couple of steps, and Meta-World rows beside it keep their cache.
 
-A reset row reuses the task's cached prompt keys/values in place (no forward) while other rows continue.
+A reset row reuses the task's cached prompt keys/values (no forward) while other rows continue.
 
 Parallel action sampling (appendix G): with a model trained with zeroed action input embeddings
 (``config.zero_action_inputs``), the step's chunk ends with A placeholder action tokens; the logits at the
@@ -88,13 +92,15 @@ class BatchedPolicy:
 
     def __init__(self, model, tasks: dict[str, TaskContext], *, batch_size: int = 1, temperature: float = 0.0,
                  parallel_actions: bool = False, max_context: int = 1024, use_cache: bool = True,
-                 overflow_keep: float = 0.5, seed: int = 0, trace: bool = False):  # fmt: skip
+                 overflow_keep: float = 0.5, seed: int = 0, trace: bool = False, precision: str = "fp32"):  # fmt: skip
         if batch_size < 1 or max_context < 2:
             raise ValueError(f"batch_size={batch_size} must be >= 1 and max_context={max_context} >= 2")
         if not 0.0 <= overflow_keep <= 1.0:
             raise ValueError(f"overflow_keep={overflow_keep} must be in [0, 1]")
         if temperature < 0:
             raise ValueError(f"temperature={temperature} must be >= 0 (0 = greedy)")
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision={precision!r} must be 'fp32' or 'bf16'")
         if parallel_actions and not model.config.zero_action_inputs:
             raise ValueError(
                 "parallel_actions needs a model trained with config.zero_action_inputs=True (appendix G): "
@@ -102,7 +108,13 @@ class BatchedPolicy:
             )
         self.model = model.eval()
         self.device = next(model.parameters()).device
+        # bf16: forwards under autocast (as in training) with bf16 caches, so no per-layer cast of the cache
+        self.precision = precision
+        self._cache_dtype = torch.bfloat16 if precision == "bf16" else None
         self.tasks = {k: _Task(c) for k, c in tasks.items()}
+        # logits only over the ids some action can take (~10^3 of ~3.3*10^4): column i is id vocab_lo + i
+        self.vocab_lo = min(int(t.lo.min()) for t in self.tasks.values()) if self.tasks else 0
+        self.vocab_hi = max(int(t.hi.max()) for t in self.tasks.values()) if self.tasks else 1
         for k, t in self.tasks.items():
             if len(t.prompt) >= max_context:
                 raise ValueError(
@@ -110,10 +122,14 @@ class BatchedPolicy:
                 )
         self.batch_size, self.temperature, self.parallel = batch_size, float(temperature), bool(parallel_actions)
         self.max_context, self.overflow_keep, self.seed = int(max_context), float(overflow_keep), int(seed)
-        self.cache = model.new_cache(batch_size, max_context) if use_cache else None
+        # twice the window: rows of different chunk lengths leave padding slots, freed by compact() when full
+        self.cache = self._new_cache(batch_size, 2 * max_context) if use_cache else None
         self.rows = [_Row() for _ in range(batch_size)]
         self.trace: list | None = [] if trace else None
-        self.stats = {"forwards": 0, "tokens": 0, "prefills": 0, "prompt_installs": 0}
+        # cuts: windows cut at overflow; prefills: cut rows re-prefilled (some timesteps kept); prefill_forwards:
+        # forwards spent on prompts and re-prefills; compactions: cache re-packings (no forward)
+        self.stats = {"forwards": 0, "tokens": 0, "cuts": 0, "prefills": 0, "prefill_forwards": 0,
+                      "prompt_installs": 0, "compactions": 0}  # fmt: skip
         self._episodes = 0
 
     # ---- episodes --------------------------------------------------------------------------------------
@@ -165,7 +181,7 @@ class BatchedPolicy:
         if self.cache is not None:
             logits = self._advance_cached(rows, new, n_act, extra)
         else:
-            self._trim(rows, new, extra, overflow=self._overflows(rows, new, extra))
+            self._trim(rows, new, n_act)
             logits = self._full(rows, {r: TokenSequence.concat([self.window(r), new[r]]) for r in rows}, n_act)
         if self.parallel:
             tokens = torch.zeros(self.batch_size, a_max, dtype=torch.long)
@@ -194,7 +210,8 @@ class BatchedPolicy:
 
     def _sample(self, logits, lo, hi, rows) -> torch.Tensor:
         gens = [self.rows[r].gen for r in rows] if self.temperature > 0 else None
-        return sample_restricted(logits, lo, hi, temperature=self.temperature, generators=gens)
+        a = self.vocab_lo
+        return a + sample_restricted(logits, lo - a, hi - a, temperature=self.temperature, generators=gens)
 
     def _sample_autoregressive(self, rows, new, n_act, a_max, logits) -> torch.Tensor:
         tokens = torch.zeros(self.batch_size, a_max, dtype=torch.long)
@@ -244,22 +261,19 @@ class BatchedPolicy:
         return actions
 
     # ---- context management ----------------------------------------------------------------------------
-    def _overflows(self, rows, new, extra) -> bool:
-        return any(len(self.window(r)) + len(new[r]) + extra > self.max_context for r in rows)
-
-    def _trim(self, rows, new, extra, *, overflow: bool) -> None:
-        """Drop the oldest whole timesteps of rows that do not fit (all rows to the low-water mark when
-        ``overflow``), so that prompt + retained timesteps + this step fit in ``max_context``."""
-        step_rows = set(rows)
-        for r, row in enumerate(self.rows):
-            if row.task is None:
-                continue
+    def _trim(self, rows, new, n_act) -> list[int]:
+        """Rows whose window + this step would exceed ``max_context`` drop their oldest whole timesteps until
+        the episode part holds at most ``overflow_keep`` of the room the prompt leaves; returns those rows.
+        Each row is cut on its own and only by its own sizes, so its context never depends on the batch."""
+        cut = []
+        for r in rows:
+            row = self.rows[r]
             p = len(self.tasks[row.task].prompt)
-            need = (len(new[r]) + extra) if r in step_rows else 0
+            need = len(new[r]) + (0 if self.parallel else n_act[r] - 1)
             size = p + sum(len(u) for u in row.hist) + need
-            target = self.max_context
-            if overflow:
-                target = max(p + need, int(p + self.overflow_keep * (self.max_context - p)))
+            if size <= self.max_context:
+                continue
+            target = max(p + need, int(p + self.overflow_keep * (self.max_context - p)))
             while size > target and row.hist:
                 size -= len(row.hist.popleft())
             if size > self.max_context:
@@ -267,34 +281,30 @@ class BatchedPolicy:
                     f"row {r} (task {row.task!r}): prompt of {p} tokens + one step of {need} tokens exceed "
                     f"max_context={self.max_context}; use a shorter prompt"
                 )
+            cut.append(r)
+        self.stats["cuts"] += len(cut)
+        return cut
 
     def _advance_cached(self, rows, new, n_act, extra) -> torch.Tensor:
-        cache, rebuild, overflow = self.cache, False, False
-        stale = [r for r, row in enumerate(self.rows) if row.stale]
-        if any(len(self.tasks[self.rows[r].task].prompt) > cache.length for r in stale if self.rows[r].task):
-            rebuild = True
-        if not rebuild:
-            for r in stale:
-                self._install_prompt(r)
-            longest = max(len(self.rows[r].pending) + len(new[r]) for r in rows)
-            overflow = rebuild = cache.length + longest + extra > self.max_context
-        if rebuild:
-            self._trim(rows, new, extra, overflow=overflow)
-            cache.reset()
-            self.stats["prefills"] += 1
-            chunks = [
-                TokenSequence.concat([self.window(r), new.get(r, TokenSequence.empty())])
-                for r in range(self.batch_size)
-            ]
-            for row in self.rows:
-                row.stale, row.pending = False, TokenSequence.empty()
-        else:
-            chunks = [
-                TokenSequence.concat([self.rows[r].pending, new[r]]) if r in new else None
-                for r in range(self.batch_size)
-            ]
-            for r in rows:
-                self.rows[r].pending = TokenSequence.empty()
+        cache = self.cache
+        cut = self._trim(rows, new, n_act)
+        stale = [r for r, row in enumerate(self.rows) if row.stale and row.task is not None]
+        refill = sorted(set(cut) | set(stale))
+        if refill:
+            contents = self._window_keys(refill, cut)
+            cache.reset_rows(torch.tensor(refill))
+            for r in refill:
+                cache.write_row(r, *contents[r])
+                self.rows[r].stale, self.rows[r].pending = False, TokenSequence.empty()
+        width = max(len(self.rows[r].pending) + len(new[r]) for r in rows) + extra
+        if cache.length + width > self.max_context * 5 // 4:  # (the cache holds 2 * max_context)
+            self.stats["compactions"] += 1
+            cache.compact()  # free padding slots (attention scans them); every window fits in max_context
+        chunks = [
+            TokenSequence.concat([self.rows[r].pending, new[r]]) if r in new else None for r in range(self.batch_size)
+        ]
+        for r in rows:
+            self.rows[r].pending = TokenSequence.empty()
         targets = [n_act.get(r, 0) for r in range(self.batch_size)] if self.parallel else None
         batch = left_padded_batch(chunks, targets=targets)
         logits = self._forward(batch, cache=cache, logits="targets" if self.parallel else "last")
@@ -304,28 +314,41 @@ class BatchedPolicy:
         counts = [targets[r] for r in with_chunk]
         return self._split_targets(logits, with_chunk, counts, max(n_act.values()), self.batch_size)
 
-    def _install_prompt(self, r: int) -> None:
-        """Hide row ``r``'s old tokens and write its task's prompt keys/values into its first slots."""
-        row, cache = self.rows[r], self.cache
-        cache.reset_rows(torch.tensor([r]))
-        row.stale = False
-        if row.task is None or not len(self.tasks[row.task].prompt):
-            return
-        t = self.tasks[row.task]
+    def _prompt_keys(self, task: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """The task's prompt keys/values (n_layer, n_head, p, head_dim), computed once and reused by every
+        row that starts or re-prefills an episode of it."""
+        t = self.tasks[task]
         if t.kv is None:
             p = len(t.prompt)
-            c = self.model.new_cache(1, p)
-            self._forward(left_padded_batch([t.prompt]), cache=c, logits="none")
+            c = self._new_cache(1, max(p, 1))
+            if p:
+                self._forward(left_padded_batch([t.prompt]), cache=c, logits="none")
+                self.stats["prefill_forwards"] += 1
             t.kv = (c.k[:, 0, :, :p].clone(), c.v[:, 0, :, :p].clone())
-        k, v = t.kv
-        cache.k[:, r, :, : k.shape[2]] = k
-        cache.v[:, r, :, : v.shape[2]] = v
-        cache.key_valid[r, : k.shape[2]] = True
-        self.stats["prompt_installs"] += 1
+        return t.kv
+
+    def _window_keys(self, refill, cut) -> dict[int, tuple[torch.Tensor, torch.Tensor]]:
+        """Keys/values of each ``refill`` row's whole window: its task's cached prompt keys, then (rows in
+        ``cut``) one forward over the retained timesteps of only those rows, attending to their prompts."""
+        out = {r: self._prompt_keys(self.rows[r].task) for r in refill}
+        self.stats["prompt_installs"] += sum(len(self.tasks[self.rows[r].task].prompt) > 0 for r in refill)
+        redo = [r for r in cut if self.rows[r].hist]
+        if not redo:
+            return out
+        hist = [TokenSequence.concat(list(self.rows[r].hist)) for r in redo]
+        sub = self._new_cache(len(redo), max(out[r][0].shape[2] for r in redo) + max(map(len, hist)))
+        for i, r in enumerate(redo):
+            sub.write_row(i, *out[r])
+        self._forward(left_padded_batch(hist), cache=sub, logits="none")
+        self.stats["prefills"] += len(redo)
+        self.stats["prefill_forwards"] += 1
+        for i, r in enumerate(redo):
+            out[r] = sub.rows_keys(i)
+        return out
 
     def _full(self, rows, windows: dict[int, TokenSequence], n_act) -> torch.Tensor:
         """No cache: logits for each row from a forward over its whole window (rows grouped by length)."""
-        v = self.model.config.vocab_size
+        v = self.vocab_hi - self.vocab_lo
         width = max(n_act.values()) if self.parallel else 0
         out = torch.zeros(self.batch_size, width, v) if self.parallel else torch.zeros(self.batch_size, v)
         by_len: dict[int, list[int]] = {}
@@ -343,10 +366,16 @@ class BatchedPolicy:
                 out[group] = self._forward(batch, logits="last")
         return out
 
+    def _new_cache(self, batch_size: int, max_len: int):
+        return self.model.new_cache(batch_size, max_len, dtype=self._cache_dtype)
+
     def _forward(self, batch: dict, **kwargs) -> torch.Tensor | None:
         """Model forward on the model's device; logits come back as float32 on the CPU."""
         batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
-        out = self.model(batch, **kwargs)
+        if kwargs.get("logits") != "none":
+            kwargs["vocab_range"] = (self.vocab_lo, self.vocab_hi)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"):
+            out = self.model(batch, **kwargs)
         self.stats["forwards"] += 1
         self.stats["tokens"] += int(batch["tokens"].numel())
         return None if out.logits is None else out.logits.float().cpu()

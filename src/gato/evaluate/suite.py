@@ -44,6 +44,7 @@ class SuiteConfig:
     envs_per_worker: int = 1
     tokenizer: str | None = None
     device: str = "cpu"
+    precision: str = "bf16"
     extra: dict = field(default_factory=dict)
 
 
@@ -194,7 +195,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     with torch.inference_mode():
         results = evaluate_policy(
             model, [et for et, _ in prepared.values()], episodes=cfg.episodes, batch_size=cfg.batch, seed=cfg.seed,
-            temperature=cfg.temperature, max_context=max_context, backend=cfg.backend,
+            temperature=cfg.temperature, max_context=max_context, precision=cfg.precision, backend=cfg.backend,
             envs_per_worker=cfg.envs_per_worker, video_episodes=cfg.video_episodes if cfg.video else 0,
             video_dir=Path(cfg.out) / "videos", on_episode=on_episode,
         )  # fmt: skip

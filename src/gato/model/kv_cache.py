@@ -6,7 +6,9 @@ one forward at a time gives the same logits as recomputing the whole window.
 
 All rows of the batch share one length. Rows that need fewer tokens in a chunk (e.g. BabyAI missions of
 different lengths) pass ``valid=False`` for the surplus slots: those keys are never attended to by later
-tokens, so each row behaves as if its padding were absent.
+tokens, so each row behaves as if its padding were absent. Because keys carry no position, the column a
+key sits in does not matter either: :meth:`write_row` replaces one row's tokens (a row whose window was cut)
+and :meth:`compact` packs every row's valid keys to the right, without touching the other rows' values.
 """
 
 from __future__ import annotations
@@ -127,3 +129,42 @@ class KVCache:
         rows start afresh (e.g. a new episode in batched evaluation) while the others keep their context."""
         self.key_valid[rows, : self.length] = False
         self._padded = self._padded or self.length > 0
+
+    def rows_keys(self, r: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Row ``r``'s valid keys/values in order, each (n_layer, n_head, n, head_dim)."""
+        idx = self.key_valid[r, : self.length].nonzero().squeeze(1)
+        return self.k[:, r, :, idx], self.v[:, r, :, idx]
+
+    def write_row(self, r: int, k: torch.Tensor, v: torch.Tensor) -> None:
+        """Replace all of row ``r``'s tokens with ``k``/``v`` (n_layer, n_head, n, head_dim), placed in the last
+        ``n`` held slots; the held length grows (as invalid slots for every other row) when ``n`` exceeds it.
+        Exact: keys carry no position, so only which keys a row holds matters."""
+        n = k.shape[2]
+        if n > self.max_len:
+            raise ValueError(f"KVCache.write_row: {n} tokens exceed max_len={self.max_len}")
+        if n > self.length:
+            self.key_valid[:, self.length : n] = False
+            self.length = self._start = n
+        start = self.length - n
+        self.k[:, r, :, start : self.length] = k.to(self.k.dtype)
+        self.v[:, r, :, start : self.length] = v.to(self.v.dtype)
+        self.key_valid[r, :start] = False
+        self.key_valid[r, start : self.length] = True
+        self._padded = self._padded or start > 0 or not bool(self.key_valid[:, : self.length].all())
+
+    def compact(self) -> None:
+        """Pack every row's valid keys/values into the last slots, so the held length becomes the largest
+        row's token count (padding slots left by rows with shorter chunks are freed). Exact."""
+        if self.length == 0:
+            return
+        counts = self.key_valid[:, : self.length].sum(1)
+        new_len = int(counts.max())
+        rows = [self.rows_keys(r) for r in range(self.batch_size)]  # copies, read before any write
+        self.key_valid[:, :] = True
+        self.length = self._start = new_len
+        for r, (k, v) in enumerate(rows):
+            n = k.shape[2]
+            self.k[:, r, :, new_len - n : new_len] = k
+            self.v[:, r, :, new_len - n : new_len] = v
+            self.key_valid[r, : new_len - n] = False
+        self._padded = not bool(self.key_valid[:, :new_len].all())

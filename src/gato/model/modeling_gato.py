@@ -197,14 +197,16 @@ class GatoModel(nn.Module):
                 nn.init.zeros_(module.bias)
 
     # ---- forward -------------------------------------------------------------------------------------
-    def forward(self, batch: dict, cache: KVCache | None = None, logits: str = "targets") -> GatoOutput:
+    def forward(self, batch: dict, cache: KVCache | None = None, logits: str = "targets",
+                vocab_range: tuple[int, int] | None = None) -> GatoOutput:  # fmt: skip
         """Run on a batch dict (``docs/design.md``).
 
         Without a cache attention is plain causal: training batches pad only at the end, so ``valid`` is
         not needed. With ``cache`` the batch is the next chunk of tokens (prefill or one token) of the
         cached window; its keys/values are appended and ``batch['valid']`` (if present) marks which chunk
         slots later tokens may attend to. ``logits``: 'targets' (only where the next token is a loss
-        target, §2.3), 'all', 'last' or 'none'.
+        target, §2.3), 'all', 'last' or 'none'. ``vocab_range=(a, b)`` projects onto ids ``[a, b)`` only
+        (column ``i`` is id ``a + i``; no loss): a policy sampling actions needs only the action ids.
         """
         if logits not in ("targets", "all", "last", "none"):
             raise ValueError(f"logits must be 'targets', 'all', 'last' or 'none', got {logits!r}")
@@ -222,6 +224,16 @@ class GatoModel(nn.Module):
         h = self.ln_f(x)  # (B, T, D)
         w = self.embed.wte.weight  # (V, D), tied output layer
         out = GatoOutput()
+        if vocab_range is not None:
+            a, b = vocab_range
+            if not 0 <= a < b <= w.shape[0]:
+                raise ValueError(f"vocab_range={vocab_range} must satisfy 0 <= a < b <= vocab_size={w.shape[0]}")
+            w = w[a:b]  # (b - a, D)
+            if logits == "targets":
+                if "loss_mask" not in batch:
+                    raise ValueError("logits='targets' needs batch['loss_mask']")
+                out.logits = F.linear(h[:, :-1][batch["loss_mask"][:, 1:]], w)  # (N, b - a)
+                return out
         if logits == "all":
             out.logits = F.linear(h, w)  # (B, T, V)
         elif logits == "last":
