@@ -3,11 +3,14 @@ against one environment at a time, same model, same tasks, same seeds.
 
     .venv/bin/python bench/eval_throughput.py                       # tiny preset, CartPole-v1, K = 1, 4, 16
     .venv/bin/python bench/eval_throughput.py --preset debug --batches 1 8 32 --episodes 64
+    .venv/bin/python bench/eval_throughput.py --preset small --tasks babyai/BabyAI-GoToLocal-v0 \
+        --batches 1 16 --precisions fp32 bf16 --episodes 16     # long observations (150 tokens per step)
 
 The model has random weights (greedy CartPole episodes then last ~10 steps) and is prompted with the first
 ``--prompt-tokens`` tokens of a CartPole expert demonstration (4 + 1 + 1 = 6 tokens per timestep). Environments
 run in worker processes (:class:`ProcessEnvPool`, started before timing). Results are checked identical
-across batch sizes (episode i always uses seed i). The last stdout line is one JSON object.
+across batch sizes of one precision (episode i always uses seed i); ``--precisions fp32 bf16`` also times bf16
+autocast with bf16 KV caches (``gato eval``'s default) against fp32. The last stdout line is one JSON object.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ def main() -> None:
     p.add_argument("--tasks", nargs="+", default=["control/CartPole-v1"])
     p.add_argument("--episodes", type=int, default=64, help="episodes per task and batch size")
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16])
+    p.add_argument("--precisions", nargs="+", default=["bf16"], choices=["fp32", "bf16"])
     p.add_argument("--prompt-tokens", type=int, default=256)
     p.add_argument("--max-context", type=int, default=1024)
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
@@ -75,26 +79,29 @@ def main() -> None:
         env.close()
         prompt = expert_prompt(task, spec, args.prompt_tokens) if task.make_expert else None
         tasks.append(EvalTask(tid, TaskContext(spec, prompt), task.max_episode_steps, 600.0, task.success_key))
-    runs, reference = {}, None
-    for k in args.batches:
-        with ProcessEnvPool(k) as pool:
-            t0 = time.perf_counter()
-            res = evaluate_policy(model, tasks, episodes=args.episodes, batch_size=k, max_context=args.max_context,
-                                  pool=pool)  # fmt: skip
-            wall = time.perf_counter() - t0
-        summary = {t: [(r.status, r.episode_return, r.length) for r in v] for t, v in res.items()}
-        if reference is None:
-            reference = summary
-        n_eps = sum(len(v) for v in res.values())
-        steps = sum(r.length for v in res.values() for r in v)
-        runs[k] = {"episodes": n_eps, "env_steps": steps, "wall_s": round(wall, 3),
-                   "episodes_per_s": round(n_eps / wall, 3), "env_steps_per_s": round(steps / wall, 1),
-                   "same_results_as_first": summary == reference}  # fmt: skip
-        print(f"batch {k:3d}: {n_eps} episodes ({steps} env steps) in {wall:6.2f} s = "
-              f"{n_eps / wall:7.2f} episodes/s, {steps / wall:8.1f} env steps/s", flush=True)  # fmt: skip
-    base = runs[args.batches[0]]["episodes_per_s"]
-    for k in args.batches:
-        runs[k]["speedup_vs_batch_" + str(args.batches[0])] = round(runs[k]["episodes_per_s"] / base, 2)
+    runs, reference = {}, {}
+    for prec in args.precisions:
+        for k in args.batches:
+            with ProcessEnvPool(k) as pool:
+                t0 = time.perf_counter()
+                res = evaluate_policy(model, tasks, episodes=args.episodes, batch_size=k, max_context=args.max_context,
+                                      pool=pool, precision=prec)  # fmt: skip
+                wall = time.perf_counter() - t0
+            summary = {t: [(r.status, r.episode_return, r.length) for r in v] for t, v in res.items()}
+            reference.setdefault(prec, summary)
+            n_eps = sum(len(v) for v in res.values())
+            steps = sum(r.length for v in res.values() for r in v)
+            runs[f"{prec}/{k}"] = {"precision": prec, "batch": k, "episodes": n_eps, "env_steps": steps,
+                                   "wall_s": round(wall, 3), "episodes_per_s": round(n_eps / wall, 3),
+                                   "env_steps_per_s": round(steps / wall, 1),
+                                   "same_results_as_first": summary == reference[prec]}  # fmt: skip
+            print(f"{prec} batch {k:3d}: {n_eps} episodes ({steps} env steps) in {wall:6.2f} s = "
+                  f"{n_eps / wall:7.2f} episodes/s, {steps / wall:8.1f} env steps/s", flush=True)  # fmt: skip
+    first = runs[f"{args.precisions[0]}/{args.batches[0]}"]
+    for r in runs.values():  # env steps/s: episodes differ in length between precisions
+        r[f"speedup_vs_{args.precisions[0]}_batch_{args.batches[0]}"] = round(
+            r["env_steps_per_s"] / first["env_steps_per_s"], 2
+        )
     out = {
         "bench": "eval_throughput",
         "preset": args.preset,
@@ -103,7 +110,7 @@ def main() -> None:
         "prompt_tokens": [len(t.context.prompt) if t.context.prompt is not None else 0 for t in tasks],
         "max_context": args.max_context,
         "device": args.device,
-        "runs": {str(k): v for k, v in runs.items()},
+        "runs": runs,
         "machine": machine_info(),
     }
     print(json.dumps(out))
