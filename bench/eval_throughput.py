@@ -27,7 +27,35 @@ from _machine import machine_info
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 
-def expert_prompt(task, spec, tokens: int):
+def text_tokenizer(task, spec):
+    """None, or a small SentencePiece model of the task's own text observations (e.g. BabyAI missions)."""
+    from gato.tokenizers.spec import flatten_dict
+    from gato.tokenizers.text import TextTokenizer
+
+    keys = [f.key for f in spec.obs_fields if f.kind == "text"]
+    if not keys:
+        return None
+    env = task.make_env()
+    texts = [str(flatten_dict(env.reset(seed=i)[0])[k]) for i in range(300) for k in keys]
+    env.close()
+    return TextTokenizer.train(texts, vocab_size=128, exact=False)
+
+
+def stack_observations(spec, observations):
+    """Per-step observations -> what ``TimestepSpec.tokenize_episode`` takes (dicts: one stacked array, or
+    a list of strings, per field)."""
+    from gato.tokenizers.spec import flatten_dict
+
+    if not isinstance(observations[0], dict):
+        return np.stack(observations)
+    flats = [flatten_dict(o) for o in observations]
+    return {
+        f.key: [str(fl[f.key]) for fl in flats] if f.kind == "text" else np.stack([fl[f.key] for fl in flats])
+        for f in spec.obs_fields
+    }
+
+
+def expert_prompt(task, spec, tokens: int, tok=None):
     from gato.evaluate.context import make_prompt
 
     env, expert = task.make_env(), task.make_expert()
@@ -41,7 +69,7 @@ def expert_prompt(task, spec, tokens: int):
         if term or trunc:
             break
     env.close()
-    seq = spec.tokenize_episode(np.stack(observations), np.asarray(actions))
+    seq = spec.tokenize_episode(stack_observations(spec, observations), np.asarray(actions), text_tokenizer=tok)
     return make_prompt(seq, tokens)
 
 
@@ -77,8 +105,9 @@ def main() -> None:
         env = task.make_env()
         spec = TimestepSpec(env.observation_space, env.action_space)
         env.close()
-        prompt = expert_prompt(task, spec, args.prompt_tokens) if task.make_expert else None
-        tasks.append(EvalTask(tid, TaskContext(spec, prompt), task.max_episode_steps, 600.0, task.success_key))
+        tok = text_tokenizer(task, spec)
+        prompt = expert_prompt(task, spec, args.prompt_tokens, tok) if task.make_expert else None
+        tasks.append(EvalTask(tid, TaskContext(spec, prompt, tok), task.max_episode_steps, 600.0, task.success_key))
     runs, reference = {}, {}
     for prec in args.precisions:
         for k in args.batches:
