@@ -11,7 +11,9 @@ from scipy.stats import trim_mean
 from gato.evaluate.report import (
     bootstrap_ci,
     domain_summaries,
+    domain_table_markdown,
     iqm,
+    merge_reports,
     normalized_score,
     task_summary,
     threshold_counts,
@@ -98,3 +100,28 @@ def test_domain_summaries_group_by_domain_prefix():
     out = domain_summaries(tasks, resamples=200)
     assert out["x"]["iqm"] == 15.0 and out["y"]["iqm"] == 100.0
     assert out["all"]["tasks"] == 5 and out["all"]["iqm"] == pytest.approx(20.0)  # middle of 0,10,20,30,100
+
+
+def test_merge_reports_unions_tasks_and_recomputes_domains(tmp_path):
+    src = {"random": "card", "expert": "card"}
+
+    def summary(tid, r):
+        return task_summary(_eps(tid, r), random_return=0.0, expert_return=10.0, has_success=False, returns_source=src)
+
+    cfg = {"checkpoint_resolved": "runs/x/checkpoint-5", "seed": 3}
+    write_report(tmp_path / "p", {"babyai/a": summary("babyai/a", [5.0, 5.0])}, config=cfg)
+    write_report(tmp_path / "q", {"babyai/b": summary("babyai/b", [10.0]), "c/d": summary("c/d", [0.0])},
+                 config=cfg, vl={"text/t": {"bits_per_byte": 2.0}})  # fmt: skip
+    info = merge_reports([tmp_path / "p", tmp_path / "q"], tmp_path / "m")
+    assert set(info["tasks"]) == {"babyai/a", "babyai/b", "c/d"} and info["vl"] == {"text/t": {"bits_per_byte": 2.0}}
+    assert info["domains"]["babyai"]["mean"] == pytest.approx(75.0) and info["domains"]["all"]["tasks"] == 3
+    assert json.loads((tmp_path / "m" / "eval_info.json").read_text())["config"]["merged_from"][1].endswith("q")
+    table = domain_table_markdown(info)
+    assert "| babyai | 2 | 1–2 | 75.0 |" in table and "| 93.2 | 99.0 |" in table  # beside the paper and JAT
+    with pytest.raises(ValueError, match="babyai/a"):
+        merge_reports([tmp_path / "p", tmp_path / "p"], tmp_path / "m2")
+    write_report(tmp_path / "r", {"e/f": summary("e/f", [1.0])}, config={"checkpoint_resolved": "other"})
+    with pytest.raises(ValueError, match="different checkpoints"):
+        merge_reports([tmp_path / "p", tmp_path / "r"], tmp_path / "m3")
+    with pytest.raises(FileNotFoundError, match="gato eval --out"):
+        merge_reports([tmp_path / "nothing"], tmp_path / "m4")

@@ -59,6 +59,13 @@ def run(args: argparse.Namespace) -> int:
         tokenizer=args.tokenizer, device=args.device, precision=args.precision,
     )  # fmt: skip
     info = run_suite(cfg, log=lambda m: print(m, flush=True))
+    print_summary(info)
+    print(f"wrote {args.out}/eval_info.json")
+    return 0
+
+
+def print_summary(info: dict) -> None:
+    """Per-task and per-domain table of an ``eval_info.json`` dict."""
     print(f"\n{'task':40s} {'eps':>4s} {'mean return':>12s} {'normalized':>11s} {'failures':>8s}")
     for tid, t in info["tasks"].items():
         mean = "-" if t["mean_return"] is None else f"{t['mean_return']:.2f}"
@@ -70,5 +77,3 @@ def run(args: argparse.Namespace) -> int:
     for tid, m in info.get("vl", {}).items():
         shown = {k: v for k, v in m.items() if isinstance(v, int | float) and k not in ("n", "seconds")}
         print(f"{tid:40s} " + "  ".join(f"{k} {v:.4g}" for k, v in shown.items()))
-    print(f"wrote {args.out}/eval_info.json")
-    return 0

@@ -2,29 +2,26 @@
 
 Per environment (a batch *row*) the context is ``prompt + the current episode's timesteps``; each step
 appends the tokenized observation and the separator, then samples the action tokens one at a time (or all
-at once, appendix G), each restricted to its dimension's valid id range (:mod:`gato.evaluate.sampling`),
-decodes them with :meth:`TimestepSpec.decode_action` and appends them to the context.
+at once, appendix G), each restricted to its dimension's valid id range (:mod:`gato.evaluate.sampling`;
+logits are computed for the action ids only), decodes them with :meth:`TimestepSpec.decode_action` and
+appends them to the context.
 
-KV cache. Each new token costs one incremental forward: the first action token of a step comes from the
-forward over ``[last action token of the previous step, observation, '|']``, every further one from a
-one-token forward. Gato has no global position embedding (appendix C.3), so a token's keys and values depend
-only on the tokens it attends to, never on where the window starts, and rows of different lengths share one
-cache through ``valid=False`` padding slots that no later token attends to.
+KV cache. The first action token of a step comes from one forward over ``[last action token of the previous
+step, observation, '|']``, every further one from a one-token forward. Gato has no global position embedding
+(appendix C.3), so a token's keys and values depend only on the tokens it attends to, never on where they sit:
+rows of different lengths share one cache through ``valid=False`` padding slots, and a row's tokens can be
+rewritten or re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
 
-Window overflow (defined behaviour). A row's context never exceeds ``max_context`` tokens. When its next
-step would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at
-most ``overflow_keep`` of the room the prompt leaves (so re-prefills are rare, not one per step), and that
-row alone is RE-PREFILLED over its retained window: the task's cached prompt keys/values, then one forward
-over the kept timesteps of just the rows that were cut. Logits therefore always equal a full recompute over
-the same window (tested), and a row's window depends only on its own episode, never on which tasks share
-the batch. This matches training, which sees windows that start at arbitrary timestep boundaries with
-positions local to each timestep. The prompt is always kept: prompted training sequences (§2.3) are a
-prompt followed by a window of the episode, and a policy that forgets its demonstration stops being
-prompted. The paper deployed with Transformer-XL memory instead (§2.4), whose logits match no recompute.
-Re-prefilling one row instead of the batch matters when tasks differ in step length: a BabyAI row (156
-tokens per step) overflows every couple of steps, and Meta-World rows beside it keep their cache.
-
-A reset row reuses the task's cached prompt keys/values (no forward) while other rows continue.
+Window overflow (defined behaviour). A row's context never exceeds ``max_context`` tokens. When its next step
+would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at most
+``overflow_keep`` of the room the prompt leaves (so re-prefills are rare), and that row alone is re-prefilled:
+the task's cached prompt keys/values, then one forward over the kept timesteps of only the rows that were cut.
+Logits always equal a full recompute over the same window (tested), and a row's window depends only on its
+own episode, never on the batch: a BabyAI row (156 tokens per step) that overflows every few steps does not
+make the Meta-World rows beside it recompute. This matches training, which sees windows that start at
+timestep boundaries with positions local to each timestep. The prompt is always kept (prompted training
+sequences, §2.3, are a prompt followed by a window of the episode). The paper deployed with Transformer-XL
+memory instead (§2.4), whose logits match no recompute.
 
 Parallel action sampling (appendix G): with a model trained with zeroed action input embeddings
 (``config.zero_action_inputs``), the step's chunk ends with A placeholder action tokens; the logits at the

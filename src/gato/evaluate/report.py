@@ -144,6 +144,59 @@ def write_report(out_dir: str | Path, tasks: dict[str, dict], *, config: dict, r
     return info
 
 
+# Published expert-normalized domain scores: Gato (Reed et al. 2022, §4.1 and figure 5) and Hugging Face JAT
+# (Gallouédec et al. 2024), as cited by the project's issue #7.
+PUBLISHED = {"babyai": {"gato": 93.2, "jat": 99.0}, "metaworld": {"gato": 87.0, "jat": 65.5}, "sokoban": {"gato": 68.0}}
+
+
+def domain_table_markdown(info: dict) -> str:
+    """The per-domain table of an ``eval_info.json`` dict beside the published scores, as Markdown."""
+
+    def f(x):
+        return "–" if x is None else f"{x:.1f}"
+
+    tasks = info["tasks"]
+    lines = [
+        "| domain | tasks | episodes per task | mean | IQM | 95% CI (IQM) | Gato (paper) | JAT |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for d, s in info["domains"].items():
+        eps = sorted({tasks[t]["episodes"] for t in s["task_ids"]})
+        eps_s = str(eps[0]) if len(eps) == 1 else f"{eps[0]}–{eps[-1]}"
+        pub = PUBLISHED.get(d, {})
+        lines.append(
+            f"| {d} | {s.get('tasks', '')} | {eps_s} | {f(s['mean'])} | {f(s['iqm'])} | "
+            f"[{f(s['ci_low'])}, {f(s['ci_high'])}] | {f(pub.get('gato'))} | {f(pub.get('jat'))} |"
+        )
+    return "\n".join(lines)
+
+
+def merge_reports(dirs, out_dir: str | Path, *, resamples: int = 2000, seed: int = 0) -> dict:
+    """One report (``eval_info.json`` + ``figure5.png`` in ``out_dir``) from several ``gato eval`` outputs of
+    the same checkpoint, e.g. one run per domain. Refuses different checkpoints or a task scored twice."""
+    infos = []
+    for d in dirs:
+        f = Path(d) / "eval_info.json"
+        if not f.is_file():
+            raise FileNotFoundError(f"{f} not found: pass directories written by `gato eval --out`")
+        infos.append((str(d), json.loads(f.read_text())))
+    ckpts = {i["config"].get("checkpoint_resolved") for _, i in infos}
+    if len(ckpts) > 1:
+        raise ValueError(f"reports of different checkpoints cannot be merged: {sorted(map(str, ckpts))}")
+    tasks, vl, seen = {}, {}, {}
+    for d, info in infos:
+        for part, into in ((info.get("tasks", {}), tasks), (info.get("vl", {}), vl)):
+            for tid, t in part.items():
+                if tid in seen:
+                    raise ValueError(f"task {tid!r} is in both {seen[tid]} and {d}")
+                seen[tid] = d
+                into[tid] = t
+    config = {"merged_from": [d for d, _ in infos], "configs": [i["config"] for _, i in infos]}
+    seeds = {i["config"].get("seed") for _, i in infos}
+    seed = seeds.pop() if len(seeds) == 1 and None not in seeds else seed  # the runs' bootstrap seed
+    return write_report(out_dir, tasks, config=config, resamples=resamples, seed=seed, vl=vl)
+
+
 def _default(o):
     if isinstance(o, np.generic):
         return o.item()
