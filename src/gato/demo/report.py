@@ -6,6 +6,8 @@ import json
 import platform
 from pathlib import Path
 
+from gato.evaluate.report import domain_table_markdown
+
 
 def _fmt(x, spec: str = ".1f") -> str:
     return "–" if x is None else format(x, spec)
@@ -51,12 +53,7 @@ def write_report(out: Path, cfg, *, steps: int, step_s: float, metrics: list[dic
             f"{_fmt(t['expert_return'], '.2f')} | {'–' if sr is None else f'{100 * sr:.0f}%'} | "
             f"{_fmt(t['normalized_score'])} |"
         )
-    lines += ["", "## Per domain", "", "| domain | tasks | mean | IQM | 95% CI |", "|---|---|---|---|---|"]
-    for d, s in info["domains"].items():
-        lines.append(
-            f"| {d} | {s.get('tasks', '')} | {_fmt(s['mean'])} | {_fmt(s['iqm'])} | "
-            f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] |"
-        )
+    lines += ["", "## Per domain (beside the published scores)", "", domain_table_markdown(info)]
     fig5 = out / "eval" / "figure5.png"
     if fig5.exists():
         lines += ["", "## Tasks above each expert-score threshold (figure 5)", "", "![figure 5](eval/figure5.png)"]
