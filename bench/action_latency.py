@@ -2,6 +2,7 @@
 action sampling (paper §2.4 and appendix G), measured in one run on the same weights.
 
     .venv/bin/python bench/action_latency.py                   # tiny preset, CPU, 1 torch thread
+    .venv/bin/python bench/action_latency.py --precision bf16         # gato eval's default precision
     .venv/bin/python bench/action_latency.py --device cuda --threads 0
 
 Task shape: Meta-World (39-d continuous observation, 4-d continuous action), so a timestep is
@@ -50,6 +51,8 @@ def main() -> None:
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
+                   help="bf16: autocast with bf16 KV caches (gato eval's default)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
 
@@ -76,14 +79,14 @@ def main() -> None:
     modes = {"full_recompute": dict(use_cache=False), "kv_cache": {}, "parallel": dict(parallel_actions=True)}
     results = {}
     for name, kw in modes.items():
-        policy = GatoPolicy(model, spec, prompt=prompt, max_context=args.max_context, **kw)
+        policy = GatoPolicy(model, spec, prompt=prompt, max_context=args.max_context, precision=args.precision, **kw)
         obs_rng = np.random.default_rng(args.seed + 1)
         n_steps = args.steps if name != "full_recompute" else (args.full_steps or max(args.steps // 2, 1))
         warmup = (args.max_context - len(prompt)) // STEP_TOKENS  # fill the window before timing
         full, every, prefill = [], [], []
         for i in range(warmup + n_steps):
             obs = obs_rng.normal(size=39).astype(np.float32)
-            before, prefills = len(policy.window(0)), policy.stats["prefills"]
+            before, cuts = len(policy.window(0)), policy.stats["cuts"]
             sync()
             t0 = time.perf_counter()
             policy.act(obs)
@@ -92,7 +95,7 @@ def main() -> None:
             if i < warmup:
                 continue
             every.append(dt)
-            if policy.stats["prefills"] > prefills:
+            if policy.stats["cuts"] > cuts:  # the window was cut (and re-prefilled) at this step
                 prefill.append(dt)
             elif before + STEP_TOKENS >= full_from:
                 full.append(dt)
@@ -116,7 +119,7 @@ def main() -> None:
         "prompt_tokens": len(prompt),
         "step_tokens": STEP_TOKENS,
         "device": args.device,
-        "dtype": "float32",
+        "precision": args.precision,
         "results": results,
         "machine": machine_info(device=args.device),
     }
