@@ -4,6 +4,8 @@
   attention per head over the image patches of consecutive timesteps (or image-text pairs), appendix H.
 * ``gato viz embeddings --checkpoint DIR --data DATA/* --out tsne.png``: t-SNE of per-window mean embeddings at
   the middle layer, one colour per task (§5.7); the 2-D points are also written next to the PNG as JSON.
+* ``gato viz training --run RUN --out loss.png``: the training loss overall and per domain from
+  ``RUN/metrics.jsonl``; the last record is also printed.
 """
 
 from __future__ import annotations
@@ -14,11 +16,11 @@ import sys
 from pathlib import Path
 
 NAME = "viz"
-HELP = "analysis figures: layer-0 attention maps over image patches, t-SNE of per-task embeddings"
+HELP = "analysis figures: layer-0 attention maps over image patches, t-SNE of per-task embeddings, loss curves"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="viz_action", metavar="{attention,embeddings}", required=True)
+    sub = parser.add_subparsers(dest="viz_action", metavar="{attention,embeddings,training}", required=True)
     a = sub.add_parser("attention", help="first-layer attention over image patches per head (appendix H)")
     a.add_argument("--checkpoint", required=True, help="checkpoint dir (model.safetensors) or a training run dir")
     a.add_argument("--task", required=True, help="task id whose sequences contain image tokens")
@@ -38,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--layer", type=int, default=None, help="blocks before the hidden state (default: n_layer // 2)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--tokenizer", default=None, help="SentencePiece model (default: the checkpoint's)")
+    t = sub.add_parser("training", help="training loss overall and per domain from RUN/metrics.jsonl")
+    t.add_argument("--run", required=True, help="run directory written by gato train --out")
+    t.add_argument("--out", required=True, help="PNG to write")
 
 
 def _load(args):
@@ -90,9 +95,24 @@ def _embeddings(args) -> int:
     return 0
 
 
+def _training(args) -> int:
+    from gato.viz.training import DOMAIN_PREFIX, plot_training, read_metrics
+
+    metrics = read_metrics(args.run)
+    plot_training(metrics, args.out, title=f"{Path(args.run).name}: training loss per domain (§2.3 eq. 2)")
+    last = metrics[-1]
+    per = "  ".join(
+        f"{k[len(DOMAIN_PREFIX) :]} {v:.2f}" for k, v in sorted(last.items()) if k.startswith(DOMAIN_PREFIX)
+    )
+    print(f"{len(metrics)} records; step {last['step']}: loss {last['loss']:.3f} ({per})")
+    print(f"wrote {args.out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    actions = {"attention": _attention, "embeddings": _embeddings, "training": _training}
     try:
-        return _attention(args) if args.viz_action == "attention" else _embeddings(args)
+        return actions[args.viz_action](args)
     except ValueError as e:
         print(f"gato viz {args.viz_action}: error: {e}", file=sys.stderr)
         return 2
