@@ -197,3 +197,23 @@ def test_a_rows_window_does_not_depend_on_the_batch(debug_model):
     assert alone.stats["cuts"] == 3  # 8-token steps: at step 8 (64 + 7 > 64 tokens), then every 5 steps
     assert mixed.stats["cuts"] > alone.stats["cuts"] and mixed.stats["compactions"] >= 1
     assert _reference(debug_model, mixed) < 1e-4
+
+
+def test_near_full_steps_beside_long_actions_fit_the_cache(debug_model):
+    """A 63-token step (1 action) beside a row with 8 action tokens and a released row that held a full
+    window: the cache (2 x max_context + the longest action) never overflows, and released rows hold no keys."""
+    box = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+    wide = gym.spaces.Box(-np.inf, np.inf, (62,), np.float32)
+    ctx = {"A": TaskContext(TimestepSpec(box, gym.spaces.Box(-1, 1, (8,), np.float32))),
+           "C": TaskContext(TimestepSpec(wide, gym.spaces.Discrete(3)))}  # fmt: skip
+    p = BatchedPolicy(debug_model, ctx, batch_size=3, max_context=64, trace=True)
+    p.reset([0, 2], "A")
+    p.reset([1], "C")
+    for _ in range(5):
+        p.step({0: np.zeros(4, np.float32), 1: np.zeros(62, np.float32)})
+    p.release([0])
+    assert not p.cache.key_valid[0, : p.cache.length].any()
+    for _ in range(3):
+        p.step({1: np.zeros(62, np.float32), 2: np.zeros(4, np.float32)})
+    assert p.step({}) == {}
+    assert _reference(debug_model, p) < 1e-4

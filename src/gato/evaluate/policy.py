@@ -12,7 +12,7 @@ step, observation, '|']``, every further one from a one-token forward. Gato has 
 rows of different lengths share one cache through ``valid=False`` padding slots, and a row's tokens can be
 rewritten or re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
 
-Window overflow (defined behaviour). A row's context never exceeds ``max_context`` tokens. When its next step
+Window overflow (defined behaviour). No forward sees more than ``max_context`` tokens of a row. When its next step
 would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at most
 ``overflow_keep`` of the room the prompt leaves (so re-prefills are rare), and that row alone is re-prefilled:
 the task's cached prompt keys/values, then one forward over the kept timesteps of only the rows that were cut.
@@ -119,8 +119,10 @@ class BatchedPolicy:
                 )
         self.batch_size, self.temperature, self.parallel = batch_size, float(temperature), bool(parallel_actions)
         self.max_context, self.overflow_keep, self.seed = int(max_context), float(overflow_keep), int(seed)
-        # twice the window: rows of different chunk lengths leave padding slots, freed by compact() when full
-        self.cache = self._new_cache(batch_size, 2 * max_context) if use_cache else None
+        # twice the window (+ the longest action, fed after the chunk): rows of different chunk lengths leave
+        # padding slots, freed by compact(); after it the cache holds <= max_context + 1 keys per row
+        a_max = max((t.n_act for t in self.tasks.values()), default=1)
+        self.cache = self._new_cache(batch_size, 2 * max_context + a_max) if use_cache else None
         self.rows = [_Row() for _ in range(batch_size)]
         self.trace: list | None = [] if trace else None
         # cuts: windows cut at overflow; prefills: cut rows re-prefilled (some timesteps kept); prefill_forwards:
@@ -147,9 +149,12 @@ class BatchedPolicy:
 
     def release(self, rows) -> None:
         """Mark ``rows`` idle (no episode): they take no part in later steps."""
+        rows = list(rows)
         for r in rows:
             row = self._row(r)
             row.task, row.hist, row.pending, row.stale = None, deque(), TokenSequence.empty(), True
+        if self.cache is not None and rows:
+            self.cache.reset_rows(torch.tensor(rows))  # idle rows hold no keys (compaction frees their slots)
 
     def window(self, r: int) -> TokenSequence:
         """Row ``r``'s current context: prompt + retained timesteps (what a full recompute would see)."""
@@ -168,6 +173,8 @@ class BatchedPolicy:
     def step(self, observations: dict[int, object]) -> dict[int, object]:
         """Actions for ``{row: observation}`` (rows with an episode); one batched forward per token."""
         rows = sorted(observations)
+        if not rows:
+            return {}
         for r in rows:
             if self._row(r).task is None:
                 raise ValueError(f"row {r} has no episode: call reset([{r}], task) first")
@@ -294,7 +301,7 @@ class BatchedPolicy:
                 cache.write_row(r, *contents[r])
                 self.rows[r].stale, self.rows[r].pending = False, TokenSequence.empty()
         width = max(len(self.rows[r].pending) + len(new[r]) for r in rows) + extra
-        if cache.length + width > self.max_context * 5 // 4:  # (the cache holds 2 * max_context)
+        if cache.length + width > self.max_context * 5 // 4:  # (the cache holds 2 * max_context + a_max)
             self.stats["compactions"] += 1
             cache.compact()  # free padding slots (attention scans them); every window fits in max_context
         chunks = [

@@ -238,7 +238,7 @@ class GatoModel(nn.Module):
             out.logits = F.linear(h, w)  # (B, T, V)
         elif logits == "last":
             out.logits = F.linear(h[:, -1], w)  # (B, V)
-        if logits in ("targets", "all") and "loss_mask" in batch:
+        if logits in ("targets", "all") and "loss_mask" in batch and vocab_range is None:
             self._loss(h, w, batch, out, full=logits == "all")
         elif logits == "targets":
             raise ValueError("logits='targets' needs batch['loss_mask']")
