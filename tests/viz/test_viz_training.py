@@ -22,7 +22,10 @@ def test_training_curves_from_metrics(tmp_path, capsys):
     assert [m["step"] for m in metrics] == [1, 2, 3] and metrics[1]["loss"] == 4.0
     assert main(["viz", "training", "--run", str(run), "--out", str(tmp_path / "loss.png")]) == 0
     assert (tmp_path / "loss.png").stat().st_size > 0
-    assert "step 3: loss 3.333 (babyai 1.67  text 3.00)" in capsys.readouterr().out
+    assert main(["viz", "training", "--run", str(run), "--out", str(tmp_path / "l2.png"), "--last", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "step 3: loss 3.333 (babyai 1.67  text 3.00)" in out
+    assert "last 2 records (steps 2-3): loss 3.667 (babyai 1.67  text 3.00)" in out  # (4 + 10/3) / 2
 
 
 def test_training_curves_bad_input(tmp_path):

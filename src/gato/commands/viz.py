@@ -43,6 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t = sub.add_parser("training", help="training loss overall and per domain from RUN/metrics.jsonl")
     t.add_argument("--run", required=True, help="run directory written by gato train --out")
     t.add_argument("--out", required=True, help="PNG to write")
+    t.add_argument("--last", type=int, default=10, help="also print each loss averaged over the last K records")
 
 
 def _load(args):
@@ -100,11 +101,20 @@ def _training(args) -> int:
 
     metrics = read_metrics(args.run)
     plot_training(metrics, args.out, title=f"{Path(args.run).name}: training loss per domain (§2.3 eq. 2)")
-    last = metrics[-1]
-    per = "  ".join(
-        f"{k[len(DOMAIN_PREFIX) :]} {v:.2f}" for k, v in sorted(last.items()) if k.startswith(DOMAIN_PREFIX)
-    )
-    print(f"{len(metrics)} records; step {last['step']}: loss {last['loss']:.3f} ({per})")
+    if args.last < 1:
+        raise ValueError(f"--last must be >= 1, got {args.last}")
+
+    def losses(recs):
+        keys = ["loss"] + sorted({k for r in recs for k in r if k.startswith(DOMAIN_PREFIX)})
+        means = {k: [r[k] for r in recs if r.get(k) is not None] for k in keys}
+        per = "  ".join(
+            f"{k[len(DOMAIN_PREFIX) :]} {sum(v) / len(v):.2f}" for k, v in means.items() if k != "loss" and v
+        )
+        return f"loss {sum(means['loss']) / len(means['loss']):.3f} ({per})"
+
+    tail = metrics[-args.last :]
+    print(f"{len(metrics)} records; step {metrics[-1]['step']}: {losses(metrics[-1:])}")
+    print(f"mean of the last {len(tail)} records (steps {tail[0]['step']}-{tail[-1]['step']}): {losses(tail)}")
     print(f"wrote {args.out}")
     return 0
 
