@@ -14,6 +14,7 @@ from gato.evaluate.report import (
     domain_table_markdown,
     iqm,
     merge_reports,
+    task_table_markdown,
     normalized_score,
     task_summary,
     threshold_counts,
@@ -118,6 +119,7 @@ def test_merge_reports_unions_tasks_and_recomputes_domains(tmp_path):
     assert json.loads((tmp_path / "m" / "eval_info.json").read_text())["config"]["merged_from"][1].endswith("q")
     table = domain_table_markdown(info)
     assert "| babyai | 2 | 1–2 | 75.0 |" in table and "| 93.2 | 99.0 |" in table  # beside the paper and JAT
+    assert "| babyai/b | 1 | 6 | 10.00 | 0.00 | 10.00 | – | 100.0 |" in task_table_markdown(info)
     with pytest.raises(ValueError, match="babyai/a"):
         merge_reports([tmp_path / "p", tmp_path / "p"], tmp_path / "m2")
     write_report(tmp_path / "r", {"e/f": summary("e/f", [1.0])}, config={"checkpoint_resolved": "other"})

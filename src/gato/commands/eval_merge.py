@@ -16,13 +16,13 @@ HELP = "merge gato eval reports of one checkpoint (e.g. one run per domain) into
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dirs", nargs="+", help="directories written by gato eval --out")
     parser.add_argument("--out", required=True, help="output directory for the merged eval_info.json")
-    parser.add_argument("--markdown", action="store_true", help="also print the per-domain table beside the "
-                        "published Gato and JAT scores, as Markdown")  # fmt: skip
+    parser.add_argument("--markdown", action="store_true", help="also print, as Markdown, the per-domain table "
+                        "beside the published Gato and JAT scores and the per-task table")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     from gato.commands.eval import print_summary
-    from gato.evaluate.report import domain_table_markdown, merge_reports
+    from gato.evaluate.report import domain_table_markdown, merge_reports, task_table_markdown
 
     try:
         info = merge_reports(args.dirs, args.out)
@@ -30,6 +30,6 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit(f"gato eval-merge: {e}") from None
     print_summary(info)
     if args.markdown:
-        print("\n" + domain_table_markdown(info) + "\n")
+        print("\n" + domain_table_markdown(info) + "\n\n" + task_table_markdown(info) + "\n")
     print(f"wrote {args.out}/eval_info.json")
     return 0

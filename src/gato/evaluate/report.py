@@ -171,6 +171,26 @@ def domain_table_markdown(info: dict) -> str:
     return "\n".join(lines)
 
 
+def task_table_markdown(info: dict) -> str:
+    """One row per task of an ``eval_info.json`` dict: episodes, mean return, random, expert, success, score."""
+
+    def f(x, spec=".2f"):
+        return "–" if x is None else format(x, spec)
+
+    lines = [
+        "| task | episodes | mean length | mean return | random | expert | success | normalized |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for tid, t in sorted(info["tasks"].items()):
+        sr = t.get("success_rate")
+        lines.append(
+            f"| {tid} | {t['episodes']} | {f(t.get('mean_length'), '.0f')} | {f(t['mean_return'])} | "
+            f"{f(t['random_return'])} | {f(t['expert_return'])} | {'–' if sr is None else f'{100 * sr:.0f}%'} | "
+            f"{f(t['normalized_score'], '.1f')} |"
+        )
+    return "\n".join(lines)
+
+
 def merge_reports(dirs, out_dir: str | Path, *, resamples: int = 2000, seed: int = 0) -> dict:
     """One report (``eval_info.json`` + ``figure5.png`` in ``out_dir``) from several ``gato eval`` outputs of
     the same checkpoint, e.g. one run per domain. Refuses different checkpoints or a task scored twice."""
