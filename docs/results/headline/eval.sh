@@ -2,7 +2,8 @@
 # Headline evaluation (README "Headline run"): 20 prompted episodes per task, one `gato eval` per domain group
 # (rows of one group have similar step lengths, so batches waste little padding), most important first, then
 # one merged report. BabyAI and Meta-World use the fixed spread of tasks in eval_subset.txt (every 16th BabyAI
-# level and every 10th Meta-World task in sorted order): all 92 + 50 at 20 episodes do not fit a CPU session.
+# level and every 10th Meta-World task in sorted order; eval_extra.sh adds line 3, a second BabyAI spread): all
+# 92 + 50 at 20 episodes do not fit a CPU session.
 # Atari is left out: a policy that never serves runs each episode to the 27,000-step cap.
 #   bash docs/results/headline/eval.sh [CHECKPOINT_OR_RUN] [OUT]
 set -u
