@@ -4,8 +4,9 @@
 # one merged report over the groups that finished. A group whose eval_info.json exists is skipped, so a
 # stopped run continues where it stopped. BabyAI and Meta-World use the fixed spreads in eval_subset.txt
 # (line 1: every 16th BabyAI level in sorted order; line 2: every 10th Meta-World task; line 3: every 16th
-# BabyAI level from the 9th): all 92 + 50 at 20 episodes do not fit a CPU session. Atari is left out: a policy
-# that never serves runs each episode to the 27,000-step cap.
+# BabyAI level from the 9th) first, so that an early stop still covers every domain; lines 4-8 and 9-11 hold
+# the other 80 BabyAI levels and 45 Meta-World tasks. Atari is last: a policy that never serves runs each
+# episode to the 27,000-step cap. All of it takes several CPU hours (see the README), over several sessions.
 #   bash docs/results/headline/eval.sh [CHECKPOINT_OR_RUN] [OUT]
 set -u
 C=${1:-runs/headline-small}
@@ -33,4 +34,7 @@ run mujoco 'mujoco/*'
 run babyai-b $(sed -n 3p "$SUBSET")
 run dmc 'dmc/*'
 run dmc-pixels 'dmc-pixels/*'
+for i in 1 2 3 4 5; do run "babyai-rest-$i" $(sed -n "$((i + 3))p" "$SUBSET"); done
+for i in 1 2 3; do run "metaworld-rest-$i" $(sed -n "$((i + 8))p" "$SUBSET"); done
+run atari 'atari/*'
 merge
