@@ -41,22 +41,8 @@ def text_tokenizer(task, spec):
     return TextTokenizer.train(texts, vocab_size=128, exact=False)
 
 
-def stack_observations(spec, observations):
-    """Per-step observations -> what ``TimestepSpec.tokenize_episode`` takes (dicts: one stacked array, or
-    a list of strings, per field)."""
-    from gato.tokenizers.spec import flatten_dict
-
-    if not isinstance(observations[0], dict):
-        return np.stack(observations)
-    flats = [flatten_dict(o) for o in observations]
-    return {
-        f.key: [str(fl[f.key]) for fl in flats] if f.kind == "text" else np.stack([fl[f.key] for fl in flats])
-        for f in spec.obs_fields
-    }
-
-
 def expert_prompt(task, spec, tokens: int, tok=None):
-    from gato.evaluate.context import make_prompt
+    from gato.evaluate.context import make_prompt, stack_observations
 
     env, expert = task.make_env(), task.make_expert()
     obs, info = env.reset(seed=12345)

@@ -14,9 +14,9 @@ from gato.evaluate.report import (
     domain_table_markdown,
     iqm,
     merge_reports,
-    task_table_markdown,
     normalized_score,
     task_summary,
+    task_table_markdown,
     threshold_counts,
     write_report,
 )

@@ -99,10 +99,10 @@ def _embeddings(args) -> int:
 def _training(args) -> int:
     from gato.viz.training import DOMAIN_PREFIX, plot_training, read_metrics
 
-    metrics = read_metrics(args.run)
-    plot_training(metrics, args.out, title=f"{Path(args.run).name}: training loss per domain (§2.3 eq. 2)")
     if args.last < 1:
         raise ValueError(f"--last must be >= 1, got {args.last}")
+    metrics = read_metrics(args.run)
+    plot_training(metrics, args.out, title=f"{Path(args.run).name}: training loss per domain (§2.3 eq. 2)")
 
     def losses(recs):
         keys = ["loss"] + sorted({k for r in recs for k in r if k.startswith(DOMAIN_PREFIX)})

@@ -49,11 +49,9 @@ def make_prompt(seq: TokenSequence, max_tokens: int, *, where: str = "start") ->
     return out
 
 
-def tokenize_observations(spec: TimestepSpec, observations: list, text_tokenizer=None) -> list[TokenSequence]:
-    """One observation per environment -> one ``obs fields + '|'`` sequence each, tokenized in one
-    vectorized :meth:`TimestepSpec.tokenize_episode` call (the environments play the role of time)."""
-    if not observations:
-        return []
+def stack_observations(spec: TimestepSpec, observations: list):
+    """Observations (one per step or environment) -> what :meth:`TimestepSpec.tokenize_episode` takes: one
+    stacked array per field (a list of strings for text fields), or one array for a non-Dict space."""
     flats = [flatten_dict(o) for o in observations]
     stacked = {}
     for f in spec.obs_fields:
@@ -63,7 +61,15 @@ def tokenize_observations(spec: TimestepSpec, observations: list, text_tokenizer
             raise ValueError(f"observation {missing[0]}: field {f.key or '<root>'!r} missing; got keys {got}")
         vals = [fl[f.key] for fl in flats]
         stacked[f.key] = [str(v) for v in vals] if f.kind == "text" else np.stack([np.asarray(v) for v in vals])
-    seq = spec.tokenize_episode(stacked if list(stacked) != [""] else stacked[""], None, text_tokenizer=text_tokenizer)
+    return stacked if list(stacked) != [""] else stacked[""]
+
+
+def tokenize_observations(spec: TimestepSpec, observations: list, text_tokenizer=None) -> list[TokenSequence]:
+    """One observation per environment -> one ``obs fields + '|'`` sequence each, tokenized in one
+    vectorized :meth:`TimestepSpec.tokenize_episode` call (the environments play the role of time)."""
+    if not observations:
+        return []
+    seq = spec.tokenize_episode(stack_observations(spec, observations), None, text_tokenizer=text_tokenizer)
     return timestep_units(seq)
 
 

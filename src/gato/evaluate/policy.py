@@ -296,8 +296,7 @@ class BatchedPolicy:
         refill = sorted(set(cut) | set(stale))
         if refill:
             contents = self._window_keys(refill, cut)
-            cache.reset_rows(torch.tensor(refill))
-            for r in refill:
+            for r in refill:  # write_row hides all of the row's old tokens
                 cache.write_row(r, *contents[r])
                 self.rows[r].stale, self.rows[r].pending = False, TokenSequence.empty()
         width = max(len(self.rows[r].pending) + len(new[r]) for r in rows) + extra

@@ -142,7 +142,8 @@ class KVCache:
         n = k.shape[2]
         if n > self.max_len:
             raise ValueError(f"KVCache.write_row: {n} tokens exceed max_len={self.max_len}")
-        if n > self.length:
+        grew = n > self.length
+        if grew:
             self.key_valid[:, self.length : n] = False
             self.length = self._start = n
         start = self.length - n
@@ -150,7 +151,7 @@ class KVCache:
         self.v[:, r, :, start : self.length] = v.to(self.v.dtype)
         self.key_valid[r, :start] = False
         self.key_valid[r, start : self.length] = True
-        self._padded = self._padded or start > 0 or not bool(self.key_valid[:, : self.length].all())
+        self._padded = self._padded or start > 0 or (grew and self.batch_size > 1)
 
     def compact(self) -> None:
         """Pack every row's valid keys/values into the last slots, so the held length becomes the largest
