@@ -5,7 +5,8 @@
 # stopped run continues where it stopped. BabyAI and Meta-World use the fixed spreads in eval_subset.txt
 # (line 1: every 16th BabyAI level in sorted order; line 2: every 10th Meta-World task; line 3: every 16th
 # BabyAI level from the 9th) first, so that an early stop still covers every domain; lines 4-8 and 9-11 hold
-# the other 80 BabyAI levels and 45 Meta-World tasks. Atari is last: a policy that never serves runs each
+# the other 80 BabyAI levels and 45 Meta-World tasks. Then DM Control from pixels (1,000-step episodes),
+# and Atari last: a policy that never serves runs each
 # episode to the 27,000-step cap. All of it takes several CPU hours (see the README), over several sessions.
 #   bash docs/results/headline/eval.sh [CHECKPOINT_OR_RUN] [OUT]
 set -u
@@ -33,8 +34,8 @@ run metaworld $(sed -n 2p "$SUBSET")
 run mujoco 'mujoco/*'
 run babyai-b $(sed -n 3p "$SUBSET")
 run dmc 'dmc/*'
-run dmc-pixels 'dmc-pixels/*'
 for i in 1 2 3 4 5; do run "babyai-rest-$i" $(sed -n "$((i + 3))p" "$SUBSET"); done
 for i in 1 2 3; do run "metaworld-rest-$i" $(sed -n "$((i + 8))p" "$SUBSET"); done
+run dmc-pixels 'dmc-pixels/*'
 run atari 'atari/*'
 merge

@@ -7,12 +7,23 @@ padding slots are marked ``valid=False`` and the KV cache never lets a later tok
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
 from gato.tokenizers import constants as C
 from gato.tokenizers.sequence import TokenSequence, collate
 from gato.tokenizers.spec import KINDS, TimestepSpec, flatten_dict
+
+
+@dataclass
+class TaskContext:
+    """What a row needs to act in one task: its spec, its prompt (None: no prompt) and text tokenizer."""
+
+    spec: TimestepSpec
+    prompt: TokenSequence | None = None
+    text_tokenizer: object = None
 
 
 def timestep_units(seq: TokenSequence) -> list[TokenSequence]:
@@ -126,6 +137,17 @@ def token_batch(tokens: torch.Tensor, valid: torch.Tensor, kinds: torch.Tensor) 
         "patch_col": z,
         "valid": valid.reshape(b, 1),
     }
+
+
+def split_targets(logits, order, counts, width: int, n_rows: int) -> torch.Tensor:
+    """(N, V) logits of ``logits='targets'`` (row-major, ``counts[i]`` for row ``order[i]``)
+    -> (n_rows, width, V)."""
+    res = torch.zeros(n_rows, width, logits.shape[-1])
+    i = 0
+    for r, k in zip(order, counts):
+        res[r, :k] = logits[i : i + k]
+        i += k
+    return res
 
 
 def index_tree(tree, i: int):

@@ -1,46 +1,44 @@
 """Gato deployed as a prompted control policy (paper §2.4, figure 3), batched over environments.
 
-Per environment (a batch *row*) the context is ``prompt + the current episode's timesteps``; each step
-appends the tokenized observation and the separator, then samples the action tokens one at a time (or all
-at once, appendix G), each restricted to its dimension's valid id range (:mod:`gato.evaluate.sampling`;
-logits are computed for the action ids only), decodes them with :meth:`TimestepSpec.decode_action` and
-appends them to the context.
+Per environment (a batch *row*) the context is ``prompt + the current episode's timesteps``; each step appends
+the tokenized observation and the separator, then samples the action tokens one at a time (or all at once,
+appendix G), each restricted to its dimension's id range (:mod:`gato.evaluate.sampling`; logits are computed
+for action ids only), decodes them with :meth:`TimestepSpec.decode_action` and appends them to the context.
 
-KV cache. The first action token of a step comes from one forward over ``[last action token of the previous
-step, observation, '|']``, every further one from a one-token forward. Gato has no global position embedding
-(appendix C.3), so a token's keys and values depend only on the tokens it attends to, never on where they sit:
-rows of different lengths share one cache through ``valid=False`` padding slots, and a row's tokens can be
-rewritten or re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
+KV cache. A step's first action token comes from one forward over ``[previous step's last action token,
+observation, '|']``, every further one from a one-token forward. Gato has no global position embedding
+(appendix C.3), so a token's keys/values depend only on the tokens it attends to, not on where they sit: rows
+of different lengths share one cache through ``valid=False`` padding, and a row's tokens can be rewritten or
+re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
 
-Window overflow (defined behaviour). No forward sees more than ``max_context`` tokens of a row. When its next step
-would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at most
-``overflow_keep`` of the room the prompt leaves (so re-prefills are rare), and that row alone is re-prefilled:
-the task's cached prompt keys/values, then one forward over the kept timesteps of only the rows that were cut.
-Logits always equal a full recompute over the same window (tested), and a row's window depends only on its
-own episode, never on the batch: a BabyAI row (156 tokens per step) that overflows every few steps does not
-make the Meta-World rows beside it recompute. This matches training, which sees windows that start at
-timestep boundaries with positions local to each timestep. The prompt is always kept (prompted training
-sequences, §2.3, are a prompt followed by a window of the episode). The paper deployed with Transformer-XL
-memory instead (§2.4), whose logits match no recompute.
+Window overflow (defined behaviour). No forward sees more than ``max_context`` tokens of a row. When its next
+step would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at
+most ``overflow_keep`` of the room the prompt leaves (so re-prefills are rare), and that row alone is
+re-prefilled: the task's cached prompt keys/values, then one forward over the kept timesteps of the cut rows.
+Logits equal a full recompute over the same window (tested), and a row's window depends only on its own
+episode, never on the batch. This matches training (windows start at timestep boundaries, positions are local
+to a timestep, and prompted sequences, §2.3, are a prompt followed by a window of the episode). The paper
+deployed with Transformer-XL memory instead (§2.4), whose logits match no recompute.
 
-Parallel action sampling (appendix G): with a model trained with zeroed action input embeddings
-(``config.zero_action_inputs``), the step's chunk ends with A placeholder action tokens; the logits at the
-separator and the first A-1 placeholders give all A action tokens in one forward. Because action inputs are
-zeroed, the placeholders' keys/values equal those of the sampled tokens, so the cache needs no fix-up.
+Parallel action sampling (appendix G): with zeroed action input embeddings (``config.zero_action_inputs``),
+the step's chunk ends with A placeholder action tokens; the logits at the separator and the first A-1
+placeholders give all A action tokens in one forward, and the placeholders' keys/values equal those of the
+sampled tokens, so the cache needs no fix-up.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from gato.evaluate.context import (
+    TaskContext,
     action_sequence,
     index_tree,
     left_padded_batch,
+    split_targets,
     stack_trees,
     token_batch,
     tokenize_observations,
@@ -48,15 +46,6 @@ from gato.evaluate.context import (
 from gato.evaluate.sampling import sample_restricted
 from gato.tokenizers.sequence import TokenSequence, collate
 from gato.tokenizers.spec import KINDS, TimestepSpec
-
-
-@dataclass
-class TaskContext:
-    """What a row needs to act in one task: its spec, its prompt (None: no prompt) and text tokenizer."""
-
-    spec: TimestepSpec
-    prompt: TokenSequence | None = None
-    text_tokenizer: object = None
 
 
 class _Task:
@@ -315,7 +304,7 @@ class BatchedPolicy:
             return logits
         with_chunk = [r for r in range(self.batch_size) if targets[r]]
         counts = [targets[r] for r in with_chunk]
-        return self._split_targets(logits, with_chunk, counts, max(n_act.values()), self.batch_size)
+        return split_targets(logits, with_chunk, counts, max(n_act.values()), self.batch_size)
 
     def _prompt_keys(self, task: str) -> tuple[torch.Tensor, torch.Tensor]:
         """The task's prompt keys/values (n_layer, n_head, p, head_dim), computed once and reused by every
@@ -364,7 +353,7 @@ class BatchedPolicy:
                 for i, r in enumerate(group):
                     batch["loss_mask"][i, n - n_act[r] :] = True
                 res = self._forward(batch, logits="targets")
-                out[group] = self._split_targets(res, range(len(group)), [n_act[r] for r in group], width, len(group))
+                out[group] = split_targets(res, range(len(group)), [n_act[r] for r in group], width, len(group))
             else:
                 out[group] = self._forward(batch, logits="last")
         return out
@@ -382,17 +371,6 @@ class BatchedPolicy:
         self.stats["forwards"] += 1
         self.stats["tokens"] += int(batch["tokens"].numel())
         return None if out.logits is None else out.logits.float().cpu()
-
-    @staticmethod
-    def _split_targets(logits, order, counts, width, n_rows) -> torch.Tensor:
-        """(N, V) logits of ``logits='targets'`` (row-major, ``counts[i]`` for row ``order[i]``)
-        -> (n_rows, width, V)."""
-        res = torch.zeros(n_rows, width, logits.shape[-1])
-        i = 0
-        for r, k in zip(order, counts):
-            res[r, :k] = logits[i : i + k]
-            i += k
-        return res
 
     def _record(self, r, window, logits) -> None:
         if self.trace is not None:
