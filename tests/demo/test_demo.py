@@ -27,3 +27,5 @@ def test_short_demo_end_to_end(tmp_path):
     assert len(list((out / "run").glob("checkpoint-*"))) >= 2  # one per training half at least
     assert {"collect", "train (first half)", "train (resumed)", "evaluate"} <= set(cfg.timings)
     assert "## Per domain" in text and "control" in text
+    assert "| task | episodes | mean length |" in text  # the per-task table `gato eval-merge --markdown` prints
+    assert (out / "training_loss.png").stat().st_size > 0 and "![training loss](training_loss.png)" in text

@@ -6,30 +6,13 @@ import json
 import platform
 from pathlib import Path
 
-from gato.evaluate.report import domain_table_markdown
-
-
-def _fmt(x, spec: str = ".1f") -> str:
-    return "–" if x is None else format(x, spec)
-
-
-def plot_training_curve(metrics: list[dict], path: Path) -> Path | None:
-    if not metrics:
-        return None
-    from gato.utils.plotting import save, subplots
-
-    fig, ax = subplots(figsize=(6, 3.5))
-    ax.plot([m["step"] for m in metrics], [m["loss"] for m in metrics], lw=1.5)
-    ax.set_xlabel("step")
-    ax.set_ylabel("masked next-token loss (nats)")
-    ax.set_title("training loss (text + action targets, §2.3 eq. 2)")
-    ax.grid(alpha=0.3)
-    return save(fig, path)
+from gato.evaluate.report import domain_table_markdown, task_table_markdown
+from gato.viz.training import plot_training
 
 
 def write_report(out: Path, cfg, *, steps: int, step_s: float, metrics: list[dict], samples: dict) -> Path:
     info = json.loads((out / "eval" / "eval_info.json").read_text())
-    curve = plot_training_curve(metrics, out / "training_loss.png")
+    curve = plot_training(metrics, out / "training_loss.png") if metrics else None
     lines = [
         "# Gato demo report",
         "",
@@ -43,16 +26,8 @@ def write_report(out: Path, cfg, *, steps: int, step_s: float, metrics: list[dic
         "",
         "## Per task",
         "",
-        "| task | episodes | mean return | random | expert | success | normalized |",
-        "|---|---|---|---|---|---|---|",
+        task_table_markdown(info),
     ]
-    for tid, t in info["tasks"].items():
-        sr = t.get("success_rate")
-        lines.append(
-            f"| {tid} | {t['episodes']} | {_fmt(t['mean_return'], '.2f')} | {_fmt(t['random_return'], '.2f')} | "
-            f"{_fmt(t['expert_return'], '.2f')} | {'–' if sr is None else f'{100 * sr:.0f}%'} | "
-            f"{_fmt(t['normalized_score'])} |"
-        )
     lines += ["", "## Per domain (beside the published scores)", "", domain_table_markdown(info)]
     fig5 = out / "eval" / "figure5.png"
     if fig5.exists():
