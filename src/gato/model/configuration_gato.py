@@ -68,6 +68,14 @@ class GatoConfig:
     zero_action_inputs: bool = False
     """Zero the input embeddings of action tokens (``batch['is_action']``) for parallel action sampling
     (appendix G); the model applies it in training and inference alike."""
+    rope: bool = True
+    """Rotary position embeddings (RoPE, Su et al. 2021) over each row's token index in attention. The paper
+    specifies only the embeddings it adds (local observation and patch positions, appendix C.3) and is silent on
+    the transformer's own order signal; without one the model cannot tell the current timestep's observation from
+    older ones (``docs/design.md``, measured). RoPE is relative, so a re-prefilled window stays exact.
+    False reproduces the literal reading (no order signal) and the checkpoints saved before the field existed."""
+    rope_base: float = 10000.0
+    """RoPE frequency base."""
     layer_norm_eps: float = 1e-5
     init_std: float = 0.02
     """Std of the normal init of embeddings and linear layers (N(0, 1) embeddings cause denormals on CPU)."""
@@ -106,6 +114,7 @@ class GatoConfig:
         unknown = sorted(set(d) - valid)
         if unknown:
             raise ValueError(f"unknown GatoConfig keys {unknown}; valid: {sorted(valid)}")
+        d = {"rope": False, **d}  # configs saved before the field existed had no position signal in attention
         return cls(**d)
 
     def save(self, directory: str | Path) -> Path:

@@ -108,9 +108,11 @@ class CausalSelfAttention(nn.Module):
         self.dropout = config.dropout
         self.resid_drop = nn.Dropout(config.dropout)
 
-    def forward(self, x, cache: KVCache | None = None, layer: int = 0, mask: torch.Tensor | None = None):
+    def forward(self, x, cache: KVCache | None = None, layer: int = 0, mask: torch.Tensor | None = None, rot=None):
         b, t, _ = x.shape
         q, k, v = self.qkv(x).view(b, t, 3, self.n_head, self.head_dim).permute(2, 0, 3, 1, 4)  # 3 x (B, H, t, dh)
+        if rot is not None:
+            q, k = apply_rotary(q, *rot), apply_rotary(k, *rot)
         if cache is not None:
             k, v = cache.update(layer, k, v)  # (B, H, S, dh), S = cached + t
         causal = mask is None and k.shape[2] == t and t > 1
@@ -132,6 +134,21 @@ class GEGLU(nn.Module):
     def forward(self, x):
         gate, value = self.fc(x).chunk(2, dim=-1)  # 2 x (B, T, F)
         return self.drop(self.proj(F.gelu(gate) * value))  # (B, T, D)
+
+
+def rotary_tables(pos: torch.Tensor, head_dim: int, base: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """cos/sin (B, 1, T, head_dim/2) of RoPE for integer positions ``pos`` (B, T), in float32."""
+    inv = base ** (-torch.arange(0, head_dim // 2, device=pos.device, dtype=torch.float32) / (head_dim // 2))
+    ang = pos.to(torch.float32)[:, None, :, None] * inv  # (B, 1, T, dh/2)
+    return ang.cos(), ang.sin()
+
+
+def apply_rotary(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """Rotate (B, H, T, dh) queries or keys by their positions (halves pairing), computed in float32."""
+    h = x.shape[-1] // 2
+    x1, x2 = x[..., :h].float(), x[..., h : 2 * h].float()
+    out = torch.cat([x1 * cos - x2 * sin, x2 * cos + x1 * sin], dim=-1)
+    return out.to(x.dtype) if x.shape[-1] == 2 * h else torch.cat([out.to(x.dtype), x[..., 2 * h :]], dim=-1)
 
 
 def drop_path(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
@@ -157,8 +174,8 @@ class Block(nn.Module):
         self.mlp = GEGLU(config)
         self.p_skip = config.stochastic_depth
 
-    def forward(self, x, cache=None, layer=0, mask=None):
-        x = x + drop_path(self.attn(self.ln1(x), cache, layer, mask), self.p_skip, self.training)
+    def forward(self, x, cache=None, layer=0, mask=None, rot=None):
+        x = x + drop_path(self.attn(self.ln1(x), cache, layer, mask, rot), self.p_skip, self.training)
         return x + drop_path(self.mlp(self.ln2(x)), self.p_skip, self.training)  # (B, T, D)
 
 
@@ -217,8 +234,14 @@ class GatoModel(nn.Module):
             if cache.batch_size != b:
                 raise ValueError(f"cache batch size {cache.batch_size} != batch size {b}")
             mask = cache.begin(t, batch.get("valid"))
+        rot = None
+        if self.config.rope:
+            # a row's token index in its window: arange for training batches (padded at the end), and the
+            # count of tokens the cache holds for the row before each chunk token otherwise
+            pos = cache.positions if cache is not None else torch.arange(t, device=x.device).expand(b, t)
+            rot = rotary_tables(pos, self.config.head_dim, self.config.rope_base)
         for i, block in enumerate(self.blocks):
-            x = block(x, cache, i, mask)
+            x = block(x, cache, i, mask, rot)
         if cache is not None:
             cache.commit(t)
         h = self.ln_f(x)  # (B, T, D)

@@ -9,8 +9,8 @@ corresponding column [...] the mean was only considered over the sub-column belo
 :func:`layer0_logits` recomputes the first block's pre-softmax scores ``q k^T / sqrt(d_head)`` from the
 model's own modules (``blocks[0].ln1`` then ``blocks[0].attn.qkv``, split as in
 :class:`~gato.model.modeling_gato.CausalSelfAttention`); the model is not modified. At layer 0 the score of
-tokens i and j depends only on those two tokens' embeddings (Gato has no global position encoding, appendix
-C.3), so a timestep's sub-matrix is computed from that timestep's tokens alone.
+tokens i and j depends only on those two tokens' embeddings and, with rotary positions (``config.rope``), on
+their distance ``i - j``; a timestep's sub-matrix is therefore computed from that timestep's tokens alone.
 
 :func:`patch_importance` is the sub-matrix rule: entries on and above the diagonal are set to -inf (the
 causal mask plus the excluded diagonal), rows are softmax-normalized (the first row has no earlier token and
@@ -36,12 +36,17 @@ def layer0_logits(model, batch: dict):
     """``(B, H, T, T)`` first-layer attention scores (before masking and softmax) of a collated batch."""
     import torch
 
+    from gato.model.modeling_gato import apply_rotary, rotary_tables
+
     attn = model.blocks[0].attn
     with torch.no_grad():
         x = model.embed(batch)  # (B, T, D); dropout is off in eval mode
         h = model.blocks[0].ln1(x)
         b, t, _ = h.shape
         q, k, _ = attn.qkv(h).view(b, t, 3, attn.n_head, attn.head_dim).permute(2, 0, 3, 1, 4)  # (B, H, T, dh)
+        if model.config.rope:  # as GatoModel.forward does for a batch without a cache
+            rot = rotary_tables(torch.arange(t).expand(b, t), attn.head_dim, model.config.rope_base)
+            q, k = apply_rotary(q, *rot), apply_rotary(k, *rot)
         return (q @ k.transpose(-1, -2)) / math.sqrt(attn.head_dim)  # (B, H, T, T)
 
 
