@@ -6,8 +6,8 @@ appendix G), each restricted to its dimension's id range (:mod:`gato.evaluate.sa
 for action ids only), decodes them with :meth:`TimestepSpec.decode_action` and appends them to the context.
 
 KV cache. A step's first action token comes from one forward over ``[previous step's last action token,
-observation, '|']``, every further one from a one-token forward. Gato has no global position embedding
-(appendix C.3), so a token's keys/values depend only on the tokens it attends to, not on where they sit: rows
+observation, '|']``, every further one from a one-token forward. A token's keys/values depend only on the
+tokens it attends to and its index in the row's window (rotary positions), not on the cache column: rows
 of different lengths share one cache through ``valid=False`` padding, and a row's tokens can be rewritten or
 re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
 

@@ -1,13 +1,14 @@
 """Preallocated key/value cache for deployment (paper §2.4).
 
-Gato has no global position embedding (positions are local to a timestep, appendix C.3), so keys and
-values of a token do not depend on where the window starts: prefilling a window and then appending tokens
-one forward at a time gives the same logits as recomputing the whole window.
+Gato adds only local position embeddings (appendix C.3); attention's order signal is rotary (``config.rope``):
+a token's position is its index in its row's window, counted here as the row's held valid tokens before it.
+So keys and values do not depend on which cache column they sit in, and prefilling a window and then
+appending tokens one forward at a time gives the same logits as recomputing the whole window.
 
 All rows of the batch share one length. Rows that need fewer tokens in a chunk (e.g. BabyAI missions of
 different lengths) pass ``valid=False`` for the surplus slots: those keys are never attended to by later
-tokens, so each row behaves as if its padding were absent. Because keys carry no position, the column a
-key sits in does not matter either: :meth:`write_row` replaces one row's tokens (a row whose window was cut)
+tokens (nor counted as positions), so each row behaves as if its padding were absent. Because a key's
+rotation was fixed when it was computed, the column it sits in does not matter either: :meth:`write_row` replaces one row's tokens (a row whose window was cut)
 and :meth:`compact` packs every row's valid keys to the right, without touching the other rows' values.
 """
 
@@ -148,7 +149,7 @@ class KVCache:
     def write_row(self, r: int, k: torch.Tensor, v: torch.Tensor) -> None:
         """Replace all of row ``r``'s tokens with ``k``/``v`` (n_layer, n_head, n, head_dim), placed in the last
         ``n`` held slots; the held length grows (as invalid slots for every other row) when ``n`` exceeds it.
-        Exact: keys carry no position, so only which keys a row holds matters."""
+        Exact: a key's rotation is fixed when computed, so only which keys a row holds (in order) matters."""
         n = k.shape[2]
         if n > self.max_len:
             raise ValueError(f"KVCache.write_row: {n} tokens exceed max_len={self.max_len}")

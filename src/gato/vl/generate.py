@@ -8,8 +8,8 @@ exact softmax sampling at the temperature; the paper samples captions at 0.9). A
 returned), after ``max_new_tokens`` or when ``stop(row, ids)`` says so.
 
 With the model's :class:`~gato.model.KVCache` (default) the prompts are left-padded into one prefill (padding
-slots are never attended to) and each step then feeds one token per row; Gato has no global position
-embedding (appendix C.3), so this equals recomputing the whole context each step (``use_cache=False``, kept
+slots are never attended to nor counted as positions) and each step then feeds one token per row, so this
+equals recomputing the whole context each step (``use_cache=False``, kept
 as the reference: right-padded full forwards). Generated text tokens carry the training layout of text:
 ``kind`` text, observation position ``SHARED_POSITION``, not actions.
 """
