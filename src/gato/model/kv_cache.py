@@ -8,8 +8,9 @@ appending tokens one forward at a time gives the same logits as recomputing the 
 All rows of the batch share one length. Rows that need fewer tokens in a chunk (e.g. BabyAI missions of
 different lengths) pass ``valid=False`` for the surplus slots: those keys are never attended to by later
 tokens (nor counted as positions), so each row behaves as if its padding were absent. Because a key's
-rotation was fixed when it was computed, the column it sits in does not matter either: :meth:`write_row` replaces one row's tokens (a row whose window was cut)
-and :meth:`compact` packs every row's valid keys to the right, without touching the other rows' values.
+rotation was fixed when it was computed, the column it sits in does not matter either: :meth:`write_row`
+replaces one row's tokens (a row whose window was cut) and :meth:`compact` packs every row's valid keys to
+the right, without touching the other rows' values.
 """
 
 from __future__ import annotations

@@ -64,6 +64,7 @@ class TrainConfig:
     init_from: str | None = _f(None, "initialize weights from this checkpoint directory")
     finetune: bool = _f(False, "fine-tuning setup of appendix E: Adam, constant lr 1e-5, dropout 0.1, no stoch. depth")
     zero_action_inputs: bool = _f(False, "zero action-token input embeddings for parallel action sampling (app. G)")
+    no_rope: bool = _f(False, "no rotary positions in attention (config.rope=False; the paper read literally)")
     precision: str = _f("bf16", "bf16 (autocast) or fp32", choices=("bf16", "fp32"))
     device: str = _f("auto", "auto, cpu or cuda")
     peak_flops: float | None = _f(None, "peak FLOP/s per device for MFU (default: 1.97e12 bf16 on CPU)")

@@ -67,6 +67,8 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         changes["stochastic_depth"] = 0.0  # appendix E: dropout only
     if cfg.zero_action_inputs:
         changes["zero_action_inputs"] = True
+    if cfg.no_rope:
+        changes["rope"] = False
     return base.replace(**changes) if changes else base
 
 
