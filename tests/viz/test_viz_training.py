@@ -26,6 +26,10 @@ def test_training_curves_from_metrics(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "step 3: loss 3.333 (babyai 1.67  text 3.00)" in out
     assert "last 2 records (steps 2-3): loss 3.667 (babyai 1.67  text 3.00)" in out  # (4 + 10/3) / 2
+    assert main(["viz", "training", "--run", str(run), "--out", str(tmp_path / "l3.png"), "--until", "2"]) == 0
+    assert "step 2: loss 4.000" in capsys.readouterr().out
+    assert main(["viz", "training", "--run", str(run), "--out", str(tmp_path / "l4.png"), "--until", "0"]) != 0
+    assert "--until 0" in capsys.readouterr().err
 
 
 def test_training_curves_bad_input(tmp_path):

@@ -44,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--run", required=True, help="run directory written by gato train --out")
     t.add_argument("--out", required=True, help="PNG to write")
     t.add_argument("--last", type=int, default=10, help="also print each loss averaged over the last K records")
+    t.add_argument("--until", type=int, default=None, help="only records up to this step (to compare runs)")
 
 
 def _load(args):
@@ -102,6 +103,10 @@ def _training(args) -> int:
     if args.last < 1:
         raise ValueError(f"--last must be >= 1, got {args.last}")
     metrics = read_metrics(args.run)
+    if args.until is not None:
+        metrics = [m for m in metrics if m["step"] <= args.until]
+        if not metrics:
+            raise ValueError(f"--until {args.until}: {args.run} has no record at or before that step")
     plot_training(metrics, args.out, title=f"{Path(args.run).name}: training loss per domain (§2.3 eq. 2)")
 
     def losses(recs):
