@@ -28,12 +28,12 @@ merge() {
 }
 trap 'echo "== interrupted: merging the finished groups"; merge; exit 130' INT TERM
 run control-sokoban 'control/*' 'sokoban/*'
-run vl 'text/*' 'vision/*'
 run babyai $(sed -n 1p "$SUBSET")
 run metaworld $(sed -n 2p "$SUBSET")
 run mujoco 'mujoco/*'
-run babyai-b $(sed -n 3p "$SUBSET")
 run dmc 'dmc/*'
+run vl 'text/*' 'vision/*'
+run babyai-b $(sed -n 3p "$SUBSET")
 for i in 1 2 3 4 5; do run "babyai-rest-$i" $(sed -n "$((i + 3))p" "$SUBSET"); done
 for i in 1 2 3; do run "metaworld-rest-$i" $(sed -n "$((i + 8))p" "$SUBSET"); done
 run dmc-pixels 'dmc-pixels/*'
