@@ -1,0 +1,104 @@
+"""Has a checkpoint learned to condition its actions on observations, or only the actions' marginal?
+
+For each task directory, draws windows from its episodes the way training does (``MixtureSampler``, no
+prompts, interval-mean patch positions), runs the checkpoint and scores only the *action* targets:
+
+- ``action_loss``: mean cross-entropy (nats) of the logged action tokens;
+- ``marginal_entropy``: entropy of those same action tokens' empirical distribution, i.e. the loss of a model
+  that knows only how often each action token occurs in the task (per task, so it is a lower bound for a
+  model that ignores observations and context);
+- ``accuracy``: greedy (argmax over the whole vocabulary) next-token accuracy on action targets, and
+  ``majority_accuracy``: what always predicting the task's most frequent action token gets.
+
+A model that reads its observations has ``action_loss`` well under ``marginal_entropy``; one whose greedy
+policy is one constant action has ``accuracy`` close to ``majority_accuracy``.
+
+    python bench/action_vs_marginal.py --checkpoint RUN_OR_CHECKPOINT --data DIR [DIR ...] [--batches 4]
+
+The last line is one JSON object with the per-task figures and their means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+from _machine import machine_info
+
+from gato.data.sampler import MixtureSampler
+from gato.data.store import find_task_dirs
+from gato.model.modeling_gato import GatoModel
+from gato.tokenizers.text import TextTokenizer
+from gato.train.checkpoint import latest_checkpoint
+
+
+def task_figures(model: GatoModel, task_dir, tokenizer, *, batches: int, batch_size: int, seq_len: int) -> dict:
+    """Action loss, marginal entropy and accuracies of ``model`` on windows of one task (see module doc)."""
+    sampler = MixtureSampler(
+        [str(task_dir)], seq_len=seq_len, batch_size=batch_size, seed=1234, text_tokenizer=tokenizer,
+        train=False, prompt_prob=0.0,
+    )  # fmt: skip
+    losses, hits, targets = [], [], []
+    for _ in range(batches):
+        batch = sampler.next_batch()
+        with torch.no_grad():
+            out = model(batch)
+        b, t = out.target_index.unbind(-1)
+        is_action = batch["is_action"][b, t]  # (N,) which targets are action tokens
+        if not bool(is_action.any()):
+            raise ValueError(f"{task_dir}: no action targets in its windows (not an agent task?)")
+        tgt = batch["tokens"][b, t][is_action]
+        losses.append(out.token_loss[is_action])
+        hits.append(out.logits[is_action].argmax(-1) == tgt)
+        targets.append(tgt)
+    loss, hit, tgt = torch.cat(losses), torch.cat(hits), torch.cat(targets).numpy()
+    _, counts = np.unique(tgt, return_counts=True)
+    p = counts / counts.sum()
+    return {
+        "action_targets": int(tgt.size),
+        "action_loss": float(loss.mean()),
+        "marginal_entropy": float(-(p * np.log(p)).sum()),
+        "accuracy": float(hit.float().mean()),
+        "majority_accuracy": float(p.max()),
+        "distinct_action_tokens": int(counts.size),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", required=True, help="a checkpoint directory, or a run directory (its latest)")
+    ap.add_argument("--data", nargs="+", required=True, help="task directories, or folders holding them")
+    ap.add_argument("--batches", type=int, default=4, help="batches per task")
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--seq-len", type=int, default=1024)
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    ckpt = latest_checkpoint(args.checkpoint) or args.checkpoint
+    model = GatoModel.from_pretrained(ckpt).eval()
+    tokenizer = TextTokenizer.load(f"{ckpt}/tokenizer.model")
+    t0 = time.perf_counter()
+    tasks = {}
+    for d in find_task_dirs(args.data):
+        fig = task_figures(model, d, tokenizer, batches=args.batches, batch_size=args.batch_size, seq_len=args.seq_len)
+        tasks[d.name] = fig
+        print(
+            f"{d.name:50s} action loss {fig['action_loss']:.3f}  marginal {fig['marginal_entropy']:.3f}  "
+            f"accuracy {fig['accuracy']:.2f}  majority {fig['majority_accuracy']:.2f}  "
+            f"({fig['action_targets']} targets)",
+            flush=True,
+        )
+    keys = ("action_loss", "marginal_entropy", "accuracy", "majority_accuracy")
+    mean = {k: float(np.mean([f[k] for f in tasks.values()])) for k in keys}
+    print("mean " + "  ".join(f"{k} {v:.3f}" for k, v in mean.items()))
+    result = {"checkpoint": str(ckpt), "tasks": tasks, "mean": mean, "seconds": time.perf_counter() - t0}
+    result["machine"] = machine_info()
+    print(json.dumps(result, allow_nan=False))
+
+
+if __name__ == "__main__":
+    main()
