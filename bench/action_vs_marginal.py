@@ -7,13 +7,16 @@ prompts, interval-mean patch positions), runs the checkpoint and scores only the
 - ``marginal_entropy``: entropy of those same action tokens' empirical distribution, i.e. the loss of a model
   that knows only how often each action token occurs in the task (per task, so it is a lower bound for a
   model that ignores observations and context);
-- ``accuracy``: greedy (argmax over the whole vocabulary) next-token accuracy on action targets, and
-  ``majority_accuracy``: what always predicting the task's most frequent action token gets.
+- ``accuracy``: greedy (argmax over the whole vocabulary) next-token accuracy on action targets,
+  ``majority_accuracy``: what always predicting the task's most frequent action token gets, and
+  ``repeat_last_accuracy``: what repeating the previous timestep's (logged, teacher-forced) action gets. A
+  model can score well here by copying the action history, which helps nothing in closed loop, where the
+  history holds its own actions (the "copycat" failure of behaviour cloning).
 
 A model that reads its observations has ``action_loss`` well under ``marginal_entropy``; one whose greedy
 policy is one constant action has ``accuracy`` close to ``majority_accuracy``.
 
-    python bench/action_vs_marginal.py --checkpoint RUN_OR_CHECKPOINT --data DIR [DIR ...] [--batches 4]
+    python bench/action_vs_marginal.py [--checkpoint demo/run] [--data demo/data] [--batches 4]
 
 The last line is one JSON object with the per-task figures and their means.
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -35,13 +39,32 @@ from gato.tokenizers.text import TextTokenizer
 from gato.train.checkpoint import latest_checkpoint
 
 
-def task_figures(model: GatoModel, task_dir, tokenizer, *, batches: int, batch_size: int, seq_len: int) -> dict:
-    """Action loss, marginal entropy and accuracies of ``model`` on windows of one task (see module doc)."""
+def previous_actions(batch: dict) -> torch.Tensor:
+    """(B, T) the token at the same index of the previous timestep's action, -1 where there is none (a
+    window's first timestep, or a previous action of another length): the "repeat the last action" guess.
+    A timestep's action tokens are contiguous and observation tokens separate them (§2.1)."""
+    tokens, is_action = batch["tokens"], batch["is_action"]
+    prev = torch.full_like(tokens, -1)
+    for b in range(tokens.shape[0]):
+        pos = is_action[b].nonzero().squeeze(-1)  # positions of this row's action tokens
+        if pos.numel() == 0:
+            continue
+        cut = ((pos[1:] != pos[:-1] + 1).nonzero().squeeze(-1) + 1).tolist()
+        blocks = torch.tensor_split(pos, cut)
+        for before, now in zip(blocks, blocks[1:]):
+            if before.numel() == now.numel():
+                prev[b, now] = tokens[b, before]
+    return prev
+
+
+def task_figures(model: GatoModel, task_dir, tokenizer, *, batches: int, batch_size: int, seq_len: int) -> dict | None:
+    """Action loss, marginal entropy and accuracies of ``model`` on windows of one task (see module doc);
+    None for a task without action targets (text, captions)."""
     sampler = MixtureSampler(
         [str(task_dir)], seq_len=seq_len, batch_size=batch_size, seed=1234, text_tokenizer=tokenizer,
         train=False, prompt_prob=0.0,
     )  # fmt: skip
-    losses, hits, targets = [], [], []
+    losses, hits, targets, copies = [], [], [], []
     for _ in range(batches):
         batch = sampler.next_batch()
         with torch.no_grad():
@@ -49,12 +72,13 @@ def task_figures(model: GatoModel, task_dir, tokenizer, *, batches: int, batch_s
         b, t = out.target_index.unbind(-1)
         is_action = batch["is_action"][b, t]  # (N,) which targets are action tokens
         if not bool(is_action.any()):
-            raise ValueError(f"{task_dir}: no action targets in its windows (not an agent task?)")
+            return None
         tgt = batch["tokens"][b, t][is_action]
         losses.append(out.token_loss[is_action])
         hits.append(out.logits[is_action].argmax(-1) == tgt)
         targets.append(tgt)
-    loss, hit, tgt = torch.cat(losses), torch.cat(hits), torch.cat(targets).numpy()
+        copies.append(previous_actions(batch)[b, t][is_action])
+    loss, hit, tgt, prev = torch.cat(losses), torch.cat(hits), torch.cat(targets).numpy(), torch.cat(copies).numpy()
     _, counts = np.unique(tgt, return_counts=True)
     p = counts / counts.sum()
     return {
@@ -63,14 +87,16 @@ def task_figures(model: GatoModel, task_dir, tokenizer, *, batches: int, batch_s
         "marginal_entropy": float(-(p * np.log(p)).sum()),
         "accuracy": float(hit.float().mean()),
         "majority_accuracy": float(p.max()),
+        # over the targets that have a previous action of the same length in their window
+        "repeat_last_accuracy": float((prev == tgt)[prev >= 0].mean()) if (prev >= 0).any() else float("nan"),
         "distinct_action_tokens": int(counts.size),
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--checkpoint", required=True, help="a checkpoint directory, or a run directory (its latest)")
-    ap.add_argument("--data", nargs="+", required=True, help="task directories, or folders holding them")
+    ap.add_argument("--checkpoint", default="demo/run", help="a checkpoint or run directory (default: make demo's)")
+    ap.add_argument("--data", nargs="+", default=["demo/data"], help="task directories, or folders holding them")
     ap.add_argument("--batches", type=int, default=4, help="batches per task")
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--seq-len", type=int, default=1024)
@@ -78,6 +104,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
+    for path in [args.checkpoint, *args.data]:
+        if not Path(path).exists():
+            raise SystemExit(f"{path} does not exist: run `make demo` first, or pass --checkpoint and --data")
     ckpt = latest_checkpoint(args.checkpoint) or args.checkpoint
     model = GatoModel.from_pretrained(ckpt).eval()
     tokenizer = TextTokenizer.load(f"{ckpt}/tokenizer.model")
@@ -85,19 +114,23 @@ def main() -> None:
     tasks = {}
     for d in find_task_dirs(args.data):
         fig = task_figures(model, d, tokenizer, batches=args.batches, batch_size=args.batch_size, seq_len=args.seq_len)
+        if fig is None:
+            print(f"{d.name:50s} skipped: no action targets", flush=True)
+            continue
         tasks[d.name] = fig
         print(
             f"{d.name:50s} action loss {fig['action_loss']:.3f}  marginal {fig['marginal_entropy']:.3f}  "
             f"accuracy {fig['accuracy']:.2f}  majority {fig['majority_accuracy']:.2f}  "
+            f"repeat-last {fig['repeat_last_accuracy']:.2f}  "
             f"({fig['action_targets']} targets)",
             flush=True,
         )
-    keys = ("action_loss", "marginal_entropy", "accuracy", "majority_accuracy")
-    mean = {k: float(np.mean([f[k] for f in tasks.values()])) for k in keys}
+    keys = ("action_loss", "marginal_entropy", "accuracy", "majority_accuracy", "repeat_last_accuracy")
+    mean = {k: float(np.nanmean([f[k] for f in tasks.values()])) for k in keys}
     print("mean " + "  ".join(f"{k} {v:.3f}" for k, v in mean.items()))
     result = {"checkpoint": str(ckpt), "tasks": tasks, "mean": mean, "seconds": time.perf_counter() - t0}
     result["machine"] = machine_info()
-    print(json.dumps(result, allow_nan=False))
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":
