@@ -1,0 +1,101 @@
+"""Does a checkpoint pick the expert's action on the expert's states when its *own* actions fill the context?
+
+``bench/action_vs_marginal.py`` scores actions teacher-forced: the context holds the expert's earlier actions.
+In closed loop it holds the policy's own. Here each stored expert episode's observations are fed in order to
+:class:`gato.evaluate.policy.GatoPolicy` (greedy, no prompt, the same tokenization and KV cache as
+``gato eval``), and each chosen action is compared with the expert's at that state. The states stay the
+expert's, so errors do not compound. If a task's agreement here is far below its teacher-forced accuracy,
+the model's accuracy came from reading the expert's action history, not the observations.
+
+Discrete actions: ``agreement`` is the fraction of steps where the chosen action equals the expert's.
+Continuous actions: ``mean_abs_error`` is the mean absolute difference per action dimension.
+
+    python bench/expert_state_replay.py [--checkpoint demo/run] --data TASK_DIR [TASK_DIR ...] [--episodes 5]
+
+The last line is one JSON object with the per-task figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from _machine import machine_info
+
+from gato.data.formats import _spec
+from gato.data.store import find_task_dirs, load_episodes
+from gato.evaluate.policy import GatoPolicy
+from gato.model.modeling_gato import GatoModel
+from gato.tokenizers.text import TextTokenizer
+from gato.train.checkpoint import latest_checkpoint
+
+
+def _at(tree: dict, t: int):
+    return tree[""][t] if "" in tree else {k: v[t] for k, v in tree.items()}
+
+
+def replay(model, task_dir, tokenizer, *, episodes: int, max_steps: int) -> dict:
+    """Agreement (discrete) or mean absolute error (continuous) of the greedy policy on expert states."""
+    task = load_episodes(task_dir)
+    spec = _spec(task.card)
+    continuous = isinstance(task.action_space, gym.spaces.Box)
+    hits, errors, steps = 0, [], 0
+    for ep in task.episodes[:episodes]:
+        policy = GatoPolicy(model, spec, text_tokenizer=tokenizer)
+        for t in range(min(len(ep.rewards), max_steps)):
+            chosen, expert = np.asarray(policy.act(_at(ep.observations, t))), np.asarray(_at(ep.actions, t))
+            if continuous:
+                errors.append(np.abs(chosen.astype(np.float64) - expert).mean())
+            else:
+                hits += int(np.array_equal(chosen, expert))
+            steps += 1
+    out = {"episodes": min(episodes, len(task.episodes)), "steps": steps}
+    if continuous:
+        out["mean_abs_error"] = float(np.mean(errors))
+    else:
+        out["agreement"] = hits / max(steps, 1)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", default="demo/run", help="a checkpoint or run directory (default: make demo's)")
+    ap.add_argument("--data", nargs="+", required=True, help="agent task directories, or folders holding them")
+    ap.add_argument("--episodes", type=int, default=5, help="expert episodes per task")
+    ap.add_argument("--max-steps", type=int, default=200, help="steps per episode at most")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    for path in [args.checkpoint, *args.data]:
+        if not Path(path).exists():
+            raise SystemExit(f"{path} does not exist: run `make demo` first, or pass --checkpoint and --data")
+    ckpt = latest_checkpoint(args.checkpoint) or args.checkpoint
+    model = GatoModel.from_pretrained(ckpt).eval()
+    tokenizer = TextTokenizer.load(f"{ckpt}/tokenizer.model")
+    t0, tasks = time.perf_counter(), {}
+    for d in find_task_dirs(args.data):
+        if read_format(d) != "episodes":
+            print(f"{d.name:50s} skipped: not an agent task", flush=True)
+            continue
+        tasks[d.name] = fig = replay(model, d, tokenizer, episodes=args.episodes, max_steps=args.max_steps)
+        what = (
+            f"agreement {fig['agreement']:.3f}" if "agreement" in fig else f"mean |error| {fig['mean_abs_error']:.3f}"
+        )
+        print(f"{d.name:50s} {what}  ({fig['steps']} steps)", flush=True)
+    result = {"checkpoint": str(ckpt), "tasks": tasks, "seconds": time.perf_counter() - t0}
+    result["machine"] = machine_info()
+    print(json.dumps(result))
+
+
+def read_format(task_dir) -> str:
+    return json.loads((Path(task_dir) / "card.json").read_text()).get("format", "episodes")
+
+
+if __name__ == "__main__":
+    main()
