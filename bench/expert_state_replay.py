@@ -10,7 +10,7 @@ the model's accuracy came from reading the expert's action history, not the obse
 Discrete actions: ``agreement`` is the fraction of steps where the chosen action equals the expert's.
 Continuous actions: ``mean_abs_error`` is the mean absolute difference per action dimension.
 
-    python bench/expert_state_replay.py [--checkpoint demo/run] --data TASK_DIR [TASK_DIR ...] [--episodes 5]
+    python bench/expert_state_replay.py [--checkpoint demo/run] [--data demo/data] [--episodes 5]
 
 The last line is one JSON object with the per-task figures.
 """
@@ -65,7 +65,7 @@ def replay(model, task_dir, tokenizer, *, episodes: int, max_steps: int) -> dict
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default="demo/run", help="a checkpoint or run directory (default: make demo's)")
-    ap.add_argument("--data", nargs="+", required=True, help="agent task directories, or folders holding them")
+    ap.add_argument("--data", nargs="+", default=["demo/data"], help="task directories, or folders holding them")
     ap.add_argument("--episodes", type=int, default=5, help="expert episodes per task")
     ap.add_argument("--max-steps", type=int, default=200, help="steps per episode at most")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
