@@ -26,17 +26,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
+from _checkpoint import load_for_diagnosis
 from _machine import machine_info
 
 from gato.data.sampler import MixtureSampler
 from gato.data.store import find_task_dirs
 from gato.model.modeling_gato import GatoModel
-from gato.tokenizers.text import TextTokenizer
-from gato.train.checkpoint import latest_checkpoint
 
 
 def previous_actions(batch: dict) -> torch.Tensor:
@@ -102,14 +100,7 @@ def main() -> None:
     ap.add_argument("--seq-len", type=int, default=1024)
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = ap.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    for path in [args.checkpoint, *args.data]:
-        if not Path(path).exists():
-            raise SystemExit(f"{path} does not exist: run `make demo` first, or pass --checkpoint and --data")
-    ckpt = latest_checkpoint(args.checkpoint) or args.checkpoint
-    model = GatoModel.from_pretrained(ckpt).eval()
-    tokenizer = TextTokenizer.load(f"{ckpt}/tokenizer.model")
+    ckpt, model, tokenizer = load_for_diagnosis(args.checkpoint, args.data, args.threads)
     t0 = time.perf_counter()
     tasks = {}
     for d in find_task_dirs(args.data):

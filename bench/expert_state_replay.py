@@ -24,15 +24,12 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
+from _checkpoint import load_for_diagnosis
 from _machine import machine_info
 
 from gato.data.formats import _spec
 from gato.data.store import find_task_dirs, load_episodes
 from gato.evaluate.policy import GatoPolicy
-from gato.model.modeling_gato import GatoModel
-from gato.tokenizers.text import TextTokenizer
-from gato.train.checkpoint import latest_checkpoint
 
 
 def _at(tree: dict, t: int):
@@ -70,14 +67,7 @@ def main() -> None:
     ap.add_argument("--max-steps", type=int, default=200, help="steps per episode at most")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = ap.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    for path in [args.checkpoint, *args.data]:
-        if not Path(path).exists():
-            raise SystemExit(f"{path} does not exist: run `make demo` first, or pass --checkpoint and --data")
-    ckpt = latest_checkpoint(args.checkpoint) or args.checkpoint
-    model = GatoModel.from_pretrained(ckpt).eval()
-    tokenizer = TextTokenizer.load(f"{ckpt}/tokenizer.model")
+    ckpt, model, tokenizer = load_for_diagnosis(args.checkpoint, args.data, args.threads)
     t0, tasks = time.perf_counter(), {}
     for d in find_task_dirs(args.data):
         if read_format(d) != "episodes":
