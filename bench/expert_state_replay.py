@@ -20,32 +20,30 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 from _checkpoint import load_for_diagnosis
 from _machine import machine_info
 
-from gato.data.formats import _spec
-from gato.data.store import find_task_dirs, load_episodes
+from gato.data.store import find_task_dirs, load_episodes, read_card
+from gato.evaluate.context import index_tree
 from gato.evaluate.policy import GatoPolicy
-
-
-def _at(tree: dict, t: int):
-    return tree[""][t] if "" in tree else {k: v[t] for k, v in tree.items()}
+from gato.tokenizers.spec import TimestepSpec, unflatten_dict
 
 
 def replay(model, task_dir, tokenizer, *, episodes: int, max_steps: int) -> dict:
     """Agreement (discrete) or mean absolute error (continuous) of the greedy policy on expert states."""
     task = load_episodes(task_dir)
-    spec = _spec(task.card)
+    spec = TimestepSpec(task.observation_space, task.action_space)
     continuous = isinstance(task.action_space, gym.spaces.Box)
     hits, errors, steps = 0, [], 0
     for ep in task.episodes[:episodes]:
         policy = GatoPolicy(model, spec, text_tokenizer=tokenizer)
+        observations, actions = unflatten_dict(ep.observations), unflatten_dict(ep.actions)
         for t in range(min(len(ep.rewards), max_steps)):
-            chosen, expert = np.asarray(policy.act(_at(ep.observations, t))), np.asarray(_at(ep.actions, t))
+            chosen = np.asarray(policy.act(index_tree(observations, t)))
+            expert = np.asarray(index_tree(actions, t))
             if continuous:
                 errors.append(np.abs(chosen.astype(np.float64) - expert).mean())
             else:
@@ -70,7 +68,7 @@ def main() -> None:
     ckpt, model, tokenizer = load_for_diagnosis(args.checkpoint, args.data, args.threads)
     t0, tasks = time.perf_counter(), {}
     for d in find_task_dirs(args.data):
-        if read_format(d) != "episodes":
+        if read_card(d).get("format", "episodes") != "episodes":
             print(f"{d.name:50s} skipped: not an agent task", flush=True)
             continue
         tasks[d.name] = fig = replay(model, d, tokenizer, episodes=args.episodes, max_steps=args.max_steps)
@@ -81,10 +79,6 @@ def main() -> None:
     result = {"checkpoint": str(ckpt), "tasks": tasks, "seconds": time.perf_counter() - t0}
     result["machine"] = machine_info()
     print(json.dumps(result))
-
-
-def read_format(task_dir) -> str:
-    return json.loads((Path(task_dir) / "card.json").read_text()).get("format", "episodes")
 
 
 if __name__ == "__main__":

@@ -117,7 +117,8 @@ def flatten_dict(x, prefix: str = "") -> dict:
     return out
 
 
-def _unflatten(flat: dict):
+def unflatten_dict(flat: dict):
+    """Inverse of :func:`flatten_dict`: dotted keys back to nested dicts, ``{'': x}`` back to ``x``."""
     if list(flat) == [""]:
         return flat[""]
     root: dict = {}
@@ -322,4 +323,4 @@ class TimestepSpec:
             else:
                 val = (part + np.asarray(f.start)).reshape(-1, *f.shape).astype(np.int64)
             out[f.key] = val[0] if single else val
-        return _unflatten(out)
+        return unflatten_dict(out)
