@@ -56,3 +56,24 @@ def test_gato_eval_rejects_parallel_actions_without_zero_action_training(toy_pro
 def test_missing_checkpoint_is_reported(tmp_path):
     with pytest.raises(FileNotFoundError, match="no model.safetensors"):
         main(["eval", "--checkpoint", str(tmp_path), "--tasks", "control/CartPole-v1", "--out", str(tmp_path / "o")])
+
+
+def test_max_steps_caps_episodes_and_measures_references_under_the_cap(toy_provider, checkpoint, tmp_path):
+    from gato.data.collect import collect_task
+
+    data = tmp_path / "data"
+    collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)
+    common = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--data",
+              str(data), "--batch", "2", "--reference-episodes", "2", "--max-context", "64"]  # fmt: skip
+    assert main([*common, "--out", str(tmp_path / "capped"), "--max-steps", "2"]) == 0
+    match = json.loads((tmp_path / "capped" / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
+    assert match["max_steps"] == 2 and 0 <= match["mean_return"] <= 2.0
+    assert match["expert_return"] == 2.0  # the expert is right on both steps it is allowed
+    assert all("capped at max_steps=2" in s for s in match["returns_source"].values())
+    assert match["card_returns_uncapped"]["expert_return"] == 6.0
+    # a cap above the task's own (6 steps) changes nothing: card returns, full episodes
+    assert main([*common, "--out", str(tmp_path / "loose"), "--max-steps", "100"]) == 0
+    loose = json.loads((tmp_path / "loose" / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
+    assert loose["max_steps"] == 6 and loose["returns_source"] == {"random": "card", "expert": "card"}
+    with pytest.raises(SystemExit, match="--max-steps must be >= 1"):
+        main([*common, "--out", str(tmp_path / "bad"), "--max-steps", "0"])

@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--prompt-tokens", type=int, default=None, help="prompt budget in tokens (default: max_context / 2)")
     a("--prompt-from", choices=("start", "end"), default="start", help="first (paper §2.4) or last timesteps")
     a("--reference-episodes", type=int, default=20, help="episodes to measure random/expert returns without a card")
+    a("--max-steps", type=int, default=None,
+      help="cap every episode at this many env steps (below a task's own cap, its random/expert returns are "
+           "then measured under the same cap instead of read from its card)")  # fmt: skip
     a("--backend", choices=("process", "ray"), default="process", help="environment workers: processes or Ray actors")
     a("--envs-per-worker", type=int, default=1, help="environments per worker process / Ray actor")
     a("--tokenizer", default=None, help="SentencePiece model for text observations (default: the checkpoint's)")
@@ -50,12 +53,15 @@ def run(args: argparse.Namespace) -> int:
 
     if args.episodes < 1 or args.batch < 1:
         raise SystemExit(f"--episodes ({args.episodes}) and --batch ({args.batch}) must be >= 1")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise SystemExit(f"--max-steps must be >= 1 env step, got {args.max_steps}")
     cfg = SuiteConfig(
         checkpoint=args.checkpoint, tasks=args.tasks, episodes=args.episodes, out=args.out, batch=args.batch,
         seed=args.seed, data=args.data, temperature=args.temperature, parallel_actions=args.parallel_actions,
         timeout_s=args.timeout_s, video=args.video, video_episodes=args.video_episodes,
         max_context=args.max_context, prompt_tokens=args.prompt_tokens, prompt_from=args.prompt_from,
-        reference_episodes=args.reference_episodes, backend=args.backend, envs_per_worker=args.envs_per_worker,
+        reference_episodes=args.reference_episodes, max_steps=args.max_steps, backend=args.backend,
+        envs_per_worker=args.envs_per_worker,
         tokenizer=args.tokenizer, device=args.device, precision=args.precision,
     )  # fmt: skip
     info = run_suite(cfg, log=lambda m: print(m, flush=True))

@@ -280,9 +280,11 @@ class _Evaluation:
 
 
 def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int = 0, num_envs: int = 4,
-                 timeout_s: float | None = None, backend: str = "process", pool=None) -> Results:  # fmt: skip
+                 timeout_s: float | None = None, backend: str = "process", pool=None,
+                 max_steps: int | None = None) -> Results:  # fmt: skip
     """Reference episodes of the tasks' ``"random"`` policy or ``"expert"`` (seeds ``seed + 10**6 + i``),
-    whole episodes inside the workers, with the same timeouts and isolation as :func:`evaluate_policy`."""
+    whole episodes inside the workers, with the same timeouts and isolation as :func:`evaluate_policy`;
+    ``max_steps`` caps every episode (None: each task's ``max_episode_steps``)."""
     from gato.data.registry import get_task
 
     items = deque((tid, i) for tid in task_ids for i in range(episodes))
@@ -296,7 +298,7 @@ def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int =
     def send(s: int, tid: str, i: int) -> None:
         if built.get(s) == tid:
             live[s] = [tid, i, "rollout", time.monotonic() + budgets[tid]]
-            pool.send(s, "rollout", tid, seed + REFERENCE_SEED_OFFSET + i, policy)
+            pool.send(s, "rollout", tid, seed + REFERENCE_SEED_OFFSET + i, policy, max_steps)
         else:
             live[s] = [tid, i, "prepare", time.monotonic() + STARTUP_ALLOWANCE_S]
             pool.send(s, "prepare", tid, False)

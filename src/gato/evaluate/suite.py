@@ -6,6 +6,11 @@ holds the task); the prompt is a kept (§3.1-filtered, i.e. successful) demonstr
 ``expert_return`` come from its ``card.json``. Without a card (or with ``null`` returns) they are measured on
 the spot with ``reference_episodes`` rollouts of the random policy and of the task's expert (when it has
 one); ``returns_source`` in the report says which. Without ``data_dir`` the policy runs unprompted.
+
+``max_steps`` caps every episode below its task's ``max_episode_steps`` (e.g. Atari's 27,000, which a policy
+that never serves the ball plays out in full). A capped task ignores its card's returns, which are of whole
+episodes, and measures its random and expert returns under the same cap, so the normalized score compares
+like with like; ``max_steps`` and ``returns_source`` in the report say so.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ class SuiteConfig:
     prompt_tokens: int | None = None
     prompt_from: str = "start"
     reference_episodes: int = 20
+    max_steps: int | None = None
     backend: str = "process"
     envs_per_worker: int = 1
     tokenizer: str | None = None
@@ -112,18 +118,21 @@ def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: in
         not cfg.parallel_actions or any(fnmatch.fnmatchcase(task_id, p) for p in cfg.parallel_actions)
     )
     timeout = cfg.timeout_s if cfg.timeout_s is not None else task.episode_timeout_s
-    et = EvalTask(task_id, TaskContext(spec, prompt, text_tokenizer), task.max_episode_steps, timeout,
+    max_steps = task.max_episode_steps if cfg.max_steps is None else min(task.max_episode_steps, cfg.max_steps)
+    et = EvalTask(task_id, TaskContext(spec, prompt, text_tokenizer), max_steps, timeout,
                   task.success_key, parallel)  # fmt: skip
-    meta.update(has_expert=task.make_expert is not None, success_key=task.success_key, parallel_actions=parallel)
+    meta.update(has_expert=task.make_expert is not None, success_key=task.success_key, parallel_actions=parallel,
+                max_steps=max_steps, capped=max_steps < task.max_episode_steps)  # fmt: skip
     return et, meta
 
 
 def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print) -> dict[str, dict]:
-    """``{task: {random_return, expert_return, returns_source}}`` from cards, else measured here."""
+    """``{task: {random_return, expert_return, returns_source}}`` from cards, else measured here (always
+    measured for tasks capped by ``cfg.max_steps``: card returns are of uncapped episodes)."""
     out: dict[str, dict] = {}
     need = {"random": [], "expert": []}
     for tid, m in metas.items():
-        card = m.get("card_returns") or {}
+        card = {} if m.get("capped") else (m.get("card_returns") or {})
         out[tid] = {"random_return": card.get("random_return"), "expert_return": card.get("expert_return"),
                     "returns_source": {}}  # fmt: skip
         for kind in ("random", "expert"):
@@ -136,14 +145,19 @@ def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print) -> di
     for kind, tids in need.items():
         if not tids:
             continue
-        log(f"measuring {kind} returns ({cfg.reference_episodes} episodes) for {len(tids)} task(s) without a card")
+        log(
+            f"measuring {kind} returns ({cfg.reference_episodes} episodes) for {len(tids)} task(s) without "
+            "usable card returns"
+        )
         res = run_rollouts(tids, kind, episodes=cfg.reference_episodes, seed=cfg.seed, num_envs=cfg.batch,
-                           timeout_s=cfg.timeout_s, backend=cfg.backend)  # fmt: skip
+                           timeout_s=cfg.timeout_s, backend=cfg.backend, max_steps=cfg.max_steps)  # fmt: skip
         for tid, eps in res.items():
             rets = [r.episode_return for r in eps if r.status == "ok"]
             fails = len(eps) - len(rets)
             out[tid][f"{kind}_return"] = float(np.mean(rets)) if rets else None
             src = f"measured here: {len(rets)} {kind} episodes" + (f" ({fails} failed)" if fails else "")
+            if metas[tid].get("capped"):
+                src += f", capped at max_steps={metas[tid]['max_steps']} like the evaluation"
             out[tid]["returns_source"][kind] = src
     return out
 
@@ -156,6 +170,8 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     from gato.evaluate.report import task_summary, write_report
     from gato.model import GatoModel
 
+    if cfg.max_steps is not None and cfg.max_steps < 1:
+        raise ValueError(f"max_steps={cfg.max_steps}: an episode cap must be >= 1 env step (None: no cap)")
     if cfg.video:
         from gato.evaluate.video import require_video
 
@@ -206,7 +222,9 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         tasks[tid] = task_summary(eps, random_return=refs[tid]["random_return"],
                                   expert_return=refs[tid]["expert_return"], has_success=et.success_key is not None,
                                   returns_source=refs[tid]["returns_source"])  # fmt: skip
-        tasks[tid].update(prompt=meta["prompt"], parallel_actions=meta["parallel_actions"])
+        tasks[tid].update(prompt=meta["prompt"], parallel_actions=meta["parallel_actions"], max_steps=meta["max_steps"])
+        if meta["capped"]:
+            tasks[tid]["card_returns_uncapped"] = meta.get("card_returns")
         videos = [r.video for r in eps if r.video]
         if videos:
             tasks[tid]["videos"] = videos

@@ -7,8 +7,9 @@ An :class:`EnvGroup` holds the environments of a few evaluation slots and answer
 * ``("reset", slot, task_id, seed, render)`` -> ``(obs, frame)``: ``env.reset(seed=seed)`` (the action space is
   seeded too);
 * ``("step", slot, action, render)`` -> ``(obs, reward, terminated, truncated, success, frame)``;
-* ``("rollout", slot, task_id, seed, policy)`` -> ``(return, length, success, terminated, truncated)``: one
-  whole episode of the task's ``"random"`` policy or ``"expert"`` (reference returns, §4.1).
+* ``("rollout", slot, task_id, seed, policy, max_steps)`` -> ``(return, length, success, terminated, truncated)``:
+  one whole episode of the task's ``"random"`` policy or ``"expert"`` (reference returns, §4.1), capped at
+  ``max_steps`` (None: the task's ``max_episode_steps``).
 
 Success is ``info[task.success_key]`` truthy at any step (Meta-World keeps stepping after success).
 Replies are ``("ok", slot, payload)`` or ``("error", slot, "Type: message", traceback)``.
@@ -83,9 +84,9 @@ class EnvGroup:
                 frame = env.render() if render else None
                 return ("ok", slot, (obs, float(reward), bool(terminated), bool(truncated), success, frame))
             if op == "rollout":
-                _, _, task_id, seed, policy = msg
+                _, _, task_id, seed, policy, max_steps = msg
                 task, env, _ = self._env(slot, task_id, False)
-                return ("ok", slot, rollout(task, env, int(seed), policy))
+                return ("ok", slot, rollout(task, env, int(seed), policy, max_steps))
             raise ValueError(f"unknown message {op!r}")
         except Exception as e:  # noqa: BLE001 - reported to the parent as this episode's failure
             self.drop(slot)
@@ -96,8 +97,11 @@ class EnvGroup:
             self.drop(slot)
 
 
-def rollout(task, env, seed: int, policy: str) -> tuple[float, int, bool | None, bool, bool]:
-    """One episode of ``"random"`` (seeded action-space samples) or ``"expert"`` on ``env``."""
+def rollout(
+    task, env, seed: int, policy: str, max_steps: int | None = None
+) -> tuple[float, int, bool | None, bool, bool]:
+    """One episode of ``"random"`` (seeded action-space samples) or ``"expert"`` on ``env``, at most
+    ``max_steps`` steps (never more than ``task.max_episode_steps``)."""
     obs, info = env.reset(seed=seed)
     env.action_space.seed(seed)
     expert = None
@@ -108,8 +112,9 @@ def rollout(task, env, seed: int, policy: str) -> tuple[float, int, bool | None,
         expert.reset(env, obs, info)
     elif policy != "random":
         raise ValueError(f"rollout policy must be 'random' or 'expert', got {policy!r}")
+    cap = task.max_episode_steps if max_steps is None else min(task.max_episode_steps, int(max_steps))
     total, success, terminated, truncated, steps = 0.0, False, False, False, 0
-    while steps < task.max_episode_steps and not (terminated or truncated):
+    while steps < cap and not (terminated or truncated):
         action = expert.act(obs) if expert is not None else env.action_space.sample()
         obs, reward, terminated, truncated, info = env.step(action)
         total, steps = total + float(reward), steps + 1
