@@ -37,3 +37,32 @@ def test_unknown_preset_is_a_clear_error(tmp_path, capsys):
 def test_missing_out_is_rejected():
     with pytest.raises(SystemExit):
         build_parser().parse_args(["train", "--preset", "debug"])
+
+
+def test_domain_weights_flag_reaches_the_sampler(monkeypatch):
+    import gato.data.sampler as sampler_mod
+    from gato.train.distributed import DistInfo
+    from gato.train.loop import build_sampler
+
+    cfg = from_args(build_parser().parse_args("train --preset debug --data d --out o --domain-weights babyai=3 "
+                                              "metaworld=2.5 atari=0".split()))  # fmt: skip
+    assert cfg.domain_weights == ("babyai=3", "metaworld=2.5", "atari=0")
+    assert cfg.domain_weight_map() == {"babyai": 3.0, "metaworld": 2.5, "atari": 0.0}
+    assert cfg.to_dict()["domain_weights"] == ["babyai=3", "metaworld=2.5", "atari=0"]
+    seen = {}
+    monkeypatch.setattr(sampler_mod, "MixtureSampler", lambda dirs, **kw: seen.update(kw))
+    build_sampler(cfg.resolved(), DistInfo())
+    assert seen["domain_weights"] == {"babyai": 3.0, "metaworld": 2.5, "atari": 0.0}
+    build_sampler(TrainConfig(out="o", preset="debug", data=("d",)).resolved(), DistInfo())
+    assert seen["domain_weights"] is None  # uniform over domains
+
+
+@pytest.mark.parametrize("item", ["babyai", "=2", "babyai=-1", "babyai=x", "babyai=inf", "babyai=nan"])
+def test_bad_domain_weights_name_the_item(item):
+    with pytest.raises(ValueError, match="is not DOMAIN=W"):
+        TrainConfig(out="o", preset="debug", data=("d",), domain_weights=(item,)).resolved()
+
+
+def test_a_domain_weighted_twice_is_rejected():
+    with pytest.raises(ValueError, match="given twice"):
+        TrainConfig(out="o", preset="debug", data=("d",), domain_weights=("a=1", "a=2")).resolved()

@@ -40,6 +40,10 @@ class TrainConfig:
     out: str = _f(MISSING, "run directory: checkpoints, metrics.jsonl and TensorBoard logs", required=True)
     preset: str | None = _f(None, f"model preset: {', '.join(PRESETS)} (taken from the checkpoint with --init-from)")
     data: tuple[str, ...] = _f((), "dataset directories for gato.data.sampler.MixtureSampler", nargs="+")
+    domain_weights: tuple[str, ...] = _f(
+        (), "mixture weights as DOMAIN=W, e.g. babyai=3 metaworld=3 (unlisted domains weigh 1; default uniform)",
+        nargs="+", metavar="DOMAIN=W",
+    )  # fmt: skip
     steps: int = _f(1000, "total optimizer steps of the run (a resumed run continues up to this step)")
     resume: bool = _f(False, "continue from RUN_DIR/latest if it exists (exact on the same world size)")
     seed: int = _f(0, "seed of the model init, data sampling and stochastic depth")
@@ -110,12 +114,29 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.precision must be 'bf16' or 'fp32', got {self.precision!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"TrainConfig.device must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        self.domain_weight_map()
         if self.finetune and not (self.init_from or self.resume):
             raise ValueError("--finetune needs --init-from DIR (a pretrained checkpoint) or --resume")
 
+    def domain_weight_map(self) -> dict[str, float]:
+        """``--domain-weights`` as ``{domain: weight}`` (the sampler checks the domains exist)."""
+        out: dict[str, float] = {}
+        for item in self.domain_weights:
+            name, sep, value = item.partition("=")
+            try:
+                w = float(value)
+            except ValueError:
+                w = float("nan")
+            if not sep or not name or not w >= 0 or w == float("inf"):
+                raise ValueError(f"TrainConfig.domain_weights: {item!r} is not DOMAIN=W with a finite W >= 0")
+            if name in out:
+                raise ValueError(f"TrainConfig.domain_weights: domain {name!r} given twice")
+            out[name] = w
+        return out
+
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["data"] = list(d["data"])
+        d["data"], d["domain_weights"] = list(d["data"]), list(d["domain_weights"])
         return d
 
 
@@ -150,4 +171,5 @@ def add_arguments(parser: argparse.ArgumentParser, cls=TrainConfig) -> None:
 def from_args(args: argparse.Namespace, cls=TrainConfig) -> TrainConfig:
     values = {f.name: getattr(args, f.name) for f in fields(cls)}
     values["data"] = tuple(values["data"] or ())
+    values["domain_weights"] = tuple(values["domain_weights"] or ())
     return cls(**values)

@@ -43,6 +43,7 @@ def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
         world_size=info.world_size,
         text_tokenizer=text_tokenizer,
         train=True,
+        domain_weights=cfg.domain_weight_map() or None,
     )
 
 
