@@ -30,7 +30,10 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check src tests bench
 
 bench: $(STAMP)
-	@for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@# every bench/*.py except the shared helpers (_*.py); a failing one (e.g. missing demo/ or data/all) does not
+	@# stop the others, and make bench fails at the end naming it
+	@failed=""; for b in $$(ls bench/*.py | grep -v '/_'); do echo "== $$b"; $(BIN)/python $$b || failed="$$failed $$b"; \
+	done; if [ -n "$$failed" ]; then echo "make bench: these failed:$$failed"; exit 1; fi
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info
