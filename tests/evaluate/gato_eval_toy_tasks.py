@@ -3,6 +3,7 @@
 ``toy/Match-v0``: observe a one-hot target among 3 (plus noise), reward 1 for choosing it, 6 steps,
 ``info["success"]`` when every step was right. ``toy/Hang-v0`` hangs forever inside ``step()`` on odd seeds;
 ``toy/Raise-v0`` raises inside ``step()`` on seeds divisible by 3. Both behave like Match otherwise.
+``toy/TorchExpert-v0`` is Match whose expert runs a torch convolution per action (like a kept Atari expert).
 """
 
 from __future__ import annotations
@@ -66,6 +67,17 @@ class MatchExpert:
         return int(np.argmax(obs))
 
 
+class TorchMatchExpert(MatchExpert):
+    """Match's expert, after a convolution big enough for torch to use its OpenMP threads."""
+
+    def act(self, obs):
+        import torch
+
+        with torch.no_grad():
+            torch.nn.functional.conv2d(torch.ones(1, 4, 84, 84), torch.ones(32, 4, 8, 8), stride=4)
+        return super().act(obs)
+
+
 def _factory(fault: str):
     def make_env(seed: int | None = None, render_mode: str | None = None):
         env = MatchEnv(fault, render_mode)
@@ -78,7 +90,9 @@ def _factory(fault: str):
 
 
 def toy_tasks() -> list[Task]:
-    return [
+    tasks = [
         Task(f"toy/{name}-v0", _factory(fault), MatchExpert, LENGTH, episode_timeout_s=5.0, success_key="success")
         for name, fault in (("Match", "none"), ("Hang", "hang"), ("Raise", "raise"))
     ]
+    tasks.append(Task("toy/TorchExpert-v0", _factory("none"), TorchMatchExpert, LENGTH, episode_timeout_s=20.0))
+    return tasks

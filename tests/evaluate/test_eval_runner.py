@@ -79,6 +79,21 @@ def test_reference_rollouts(toy_provider):
     assert [r.status for r in hang] == ["ok", "timeout"]
 
 
+def test_torch_experts_in_forked_workers_after_the_parent_used_its_threads(toy_provider):
+    """A forked env worker inherits no OpenMP threads: without setting torch to one thread there, an expert's
+    first parallel op (a kept Atari expert's conv in a reference rollout) waits forever."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        torch.nn.functional.conv2d(torch.ones(8, 4, 84, 84), torch.ones(32, 4, 8, 8), stride=4)  # start the pool
+        res = run_rollouts(["toy/TorchExpert-v0"], "expert", episodes=2, num_envs=2)["toy/TorchExpert-v0"]
+    finally:
+        torch.set_num_threads(threads)
+    assert [r.status for r in res] == ["ok", "ok"] and all(r.episode_return == 6.0 for r in res)
+
+
 def test_videos_of_the_first_episodes(toy_provider, debug_model, tmp_path):
     pytest.importorskip("imageio_ffmpeg")
     res = evaluate_policy(debug_model, _tasks(["toy/Match-v0"]), episodes=2, batch_size=2, video_episodes=1,

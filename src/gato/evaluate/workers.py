@@ -24,6 +24,7 @@ Workers receive task ids, not :class:`Task` objects, and rebuild tasks through :
 from __future__ import annotations
 
 import multiprocessing as mp
+import sys
 import time
 import traceback
 from multiprocessing.connection import wait
@@ -125,6 +126,12 @@ def rollout(
 
 def _worker_main(conn) -> None:
     init_worker()  # dies with the parent: an evaluation killed with SIGKILL leaves no orphan stuck in an env
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        # Forked from a parent whose OpenMP pool is running (it loaded and ran the model): the child's first
+        # parallel region would wait forever for threads that fork did not copy (e.g. a kept Atari expert's
+        # conv in a reference rollout). One thread runs torch ops inline, without that pool.
+        torch.set_num_threads(1)
     group = EnvGroup()
     for msg in messages(conn):
         conn.send(group.handle(msg))
