@@ -5,11 +5,11 @@
 # stopped run continues where it stopped. BabyAI and Meta-World use the fixed spreads in eval_subset.txt
 # (line 1: every 16th BabyAI level in sorted order; line 2: every 10th Meta-World task; line 3: every 16th
 # BabyAI level from the 9th) first, so that an early stop still covers every domain; lines 9-11 hold the other
-# 45 Meta-World tasks and lines 4-8 the other 80 BabyAI levels, which come last because they cost the most
-# (about 3.5 CPU hours). Before them: DM Control from pixels (1,000-step episodes) and Atari, capped at
-# 2,500 env steps per episode (`--max-steps`; a policy that never serves the ball would otherwise play each
-# episode to the 27,000-step cap). A capped task's random and expert returns are measured under the same cap
-# (10 episodes each), not read from its card. All of it takes several CPU hours, over several sessions.
+# 45 Meta-World tasks and lines 4-8 the other 80 BabyAI levels (about 3.5 CPU hours; BabyAI has the paper's
+# numbers to compare with, so it goes before Atari). Atari comes last, capped at 2,500 env steps per episode
+# (`--max-steps`; a policy that never serves the ball would otherwise play each episode to the 27,000-step
+# cap). A capped task's random and expert returns are measured under the same cap (10 episodes each), not
+# read from its card. All of it takes several CPU hours, over several sessions.
 #   bash docs/results/headline/eval.sh [CHECKPOINT_OR_RUN] [OUT]
 set -u
 C=${1:-runs/headline-small}
@@ -37,7 +37,7 @@ run dmc 'dmc/*'
 run vl 'text/*' 'vision/*'
 for i in 1 2 3; do run "metaworld-rest-$i" $(sed -n "$((i + 8))p" "$SUBSET"); done
 run dmc-pixels 'dmc-pixels/*'
-run atari 'atari/*' --max-steps 2500 --reference-episodes 10
 run babyai-b $(sed -n 3p "$SUBSET")
 for i in 1 2 3 4 5; do run "babyai-rest-$i" $(sed -n "$((i + 3))p" "$SUBSET"); done
+run atari 'atari/*' --max-steps 2500 --reference-episodes 10
 merge
