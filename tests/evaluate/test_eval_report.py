@@ -10,6 +10,7 @@ from scipy.stats import trim_mean
 
 from gato.evaluate.report import (
     bootstrap_ci,
+    coverage,
     domain_summaries,
     domain_table_markdown,
     iqm,
@@ -127,3 +128,50 @@ def test_merge_reports_unions_tasks_and_recomputes_domains(tmp_path):
         merge_reports([tmp_path / "p", tmp_path / "r"], tmp_path / "m3")
     with pytest.raises(FileNotFoundError, match="gato eval --out"):
         merge_reports([tmp_path / "nothing"], tmp_path / "m4")
+
+
+def test_coverage_counts_scored_registered_tasks_and_names_the_missing(tmp_path):
+    src = {"random": "card", "expert": "card"}
+    tasks = {
+        "babyai/a": task_summary(_eps("babyai/a", [5.0]), random_return=0.0, expert_return=10.0, has_success=False,
+                                 returns_source=src),
+        "babyai/b": {"episodes": 0, "normalized_score": None},  # attempted, every episode failed
+    }  # fmt: skip
+    registered = {"babyai": ["babyai/a", "babyai/b", "babyai/c"], "atari": ["atari/p"]}
+    cov = coverage(tasks, registered)
+    assert cov["babyai"] == {"registered": 3, "scored": 1, "missing": ["babyai/b", "babyai/c"]}
+    assert cov["atari"] == {"registered": 1, "scored": 0, "missing": ["atari/p"]}
+    assert cov["all"]["registered"] == 4 and cov["all"]["scored"] == 1
+    info = write_report(tmp_path / "r", tasks, config={}, registered=registered, resamples=50)
+    on_disk = json.loads((tmp_path / "r" / "eval_info.json").read_text())
+    assert on_disk["coverage"]["all"]["missing"] == ["atari/p", "babyai/b", "babyai/c"]
+    table = domain_table_markdown(info).splitlines()
+    assert table[2].startswith("| atari | 0 of 1 | – | – |")  # a registered domain with nothing scored is shown
+    assert table[3].startswith("| babyai | 1 of 3 | 1 | 50.0 |") and table[-1].startswith("| all | 1 of 4 |")
+    assert "of" not in domain_table_markdown(write_report(tmp_path / "s", tasks, config={}, resamples=50))
+
+
+def test_eval_merge_cli_coverage_counts_only_tasks_with_an_expert(tmp_path, monkeypatch, capsys):
+    import argparse
+    from types import SimpleNamespace
+
+    from gato.commands import eval_merge
+    from gato.data import registry
+
+    fake = {
+        "babyai/a": SimpleNamespace(domain="babyai", make_expert=object),
+        "babyai/z": SimpleNamespace(domain="babyai", make_expert=None),  # no expert: not counted
+        "sokoban/s": SimpleNamespace(domain="sokoban", make_expert=object),
+    }
+    monkeypatch.setattr(registry, "all_tasks", lambda: fake)
+    src = {"random": "card", "expert": "card"}
+    t = task_summary(_eps("babyai/a", [5.0]), random_return=0.0, expert_return=10.0, has_success=False,
+                     returns_source=src)  # fmt: skip
+    write_report(tmp_path / "p", {"babyai/a": t}, config={"checkpoint_resolved": "c"})
+    args = argparse.Namespace(dirs=[str(tmp_path / "p")], out=str(tmp_path / "m"), markdown=True, coverage=True)
+    assert eval_merge.run(args) == 0
+    out = capsys.readouterr().out
+    assert "coverage: 1 of 2 registered tasks with an expert are scored" in out
+    assert "| sokoban | 0 of 1 | – |" in out and "| babyai | 1 of 1 |" in out
+    info = json.loads((tmp_path / "m" / "eval_info.json").read_text())
+    assert info["coverage"]["sokoban"]["missing"] == ["sokoban/s"]

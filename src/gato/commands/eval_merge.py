@@ -18,6 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output directory for the merged eval_info.json")
     parser.add_argument("--markdown", action="store_true", help="also print, as Markdown, the per-domain table "
                         "beside the published Gato and JAT scores and the per-task table")  # fmt: skip
+    parser.add_argument("--coverage", action="store_true",
+                        help="count, per domain, the registered tasks with an expert that the reports score "
+                        "(imports every domain's environments): eval_info.json gets `coverage` (registered, "
+                        "scored, missing task ids) and the table's tasks column reads "
+                        "'scored of registered'")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -25,11 +30,27 @@ def run(args: argparse.Namespace) -> int:
     from gato.evaluate.report import domain_table_markdown, merge_reports, task_table_markdown
 
     try:
-        info = merge_reports(args.dirs, args.out)
-    except (FileNotFoundError, ValueError) as e:
+        registered = registered_with_experts() if args.coverage else None
+        info = merge_reports(args.dirs, args.out, registered=registered)
+    except (FileNotFoundError, ValueError, ImportError) as e:
         raise SystemExit(f"gato eval-merge: {e}") from None
     print_summary(info)
     if args.markdown:
         print("\n" + domain_table_markdown(info) + "\n\n" + task_table_markdown(info) + "\n")
+    if registered is not None:
+        c = info["coverage"]["all"]
+        print(f"coverage: {c['scored']} of {c['registered']} registered tasks with an expert are scored")
     print(f"wrote {args.out}/eval_info.json")
     return 0
+
+
+def registered_with_experts() -> dict[str, list[str]]:
+    """``{domain: ids}`` of every registered task (built-in domains and providers) that has an expert; a
+    domain whose module does not import raises (its tasks are never dropped silently)."""
+    from gato.data import registry
+
+    out: dict[str, list[str]] = {}
+    for tid, t in registry.all_tasks().items():
+        if t.make_expert is not None:
+            out.setdefault(t.domain, []).append(tid)
+    return out

@@ -107,6 +107,19 @@ def domain_summaries(tasks: dict[str, dict], *, resamples: int = 2000, seed: int
     return out
 
 
+def coverage(tasks: dict[str, dict], registered: dict[str, list[str]]) -> dict[str, dict]:
+    """Per domain of ``registered`` (``{domain: task ids}``, e.g. every registered task with an expert) and
+    ``all``: how many of its tasks have a normalized score in ``tasks``, and which do not (yet)."""
+    out, scored_all, missing_all = {}, 0, []
+    for d in sorted(registered):
+        ids = sorted(set(registered[d]))
+        missing = [t for t in ids if tasks.get(t, {}).get("normalized_score") is None]
+        out[d] = {"registered": len(ids), "scored": len(ids) - len(missing), "missing": missing}
+        scored_all, missing_all = scored_all + len(ids) - len(missing), missing_all + missing
+    out[ALL] = {"registered": scored_all + len(missing_all), "scored": scored_all, "missing": missing_all}
+    return out
+
+
 def plot_figure5(domains: dict[str, list[float]], path: str | Path, thresholds=None) -> Path:
     """PNG like the paper's figure 5: tasks with normalized score >= threshold, one line per domain + all."""
     from gato.utils.plotting import save, subplots
@@ -127,16 +140,20 @@ def plot_figure5(domains: dict[str, list[float]], path: str | Path, thresholds=N
 
 
 def write_report(out_dir: str | Path, tasks: dict[str, dict], *, config: dict, resamples: int = 2000,
-                 seed: int = 0, vl: dict | None = None) -> dict:  # fmt: skip
+                 seed: int = 0, vl: dict | None = None,
+                 registered: dict[str, list[str]] | None = None) -> dict:  # fmt: skip
     """Write ``eval_info.json`` and ``figure5.png`` (when any task has a normalized score) to ``out_dir``.
 
-    ``vl`` holds text / caption / VQA metrics of dataset tasks (no normalized score exists for them)."""
+    ``vl`` holds text / caption / VQA metrics of dataset tasks (no normalized score exists for them);
+    ``registered`` (``{domain: task ids}``) adds ``coverage`` (:func:`coverage`)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     domains = domain_summaries(tasks, resamples=resamples, seed=seed)
     info = {"config": config, "tasks": tasks, "domains": domains}
     if vl:
         info["vl"] = vl
+    if registered is not None:
+        info["coverage"] = coverage(tasks, registered)
     if domains:
         scores = {d: [tasks[t]["normalized_score"] for t in v["task_ids"]] for d, v in domains.items()}
         info["figure5"] = str(plot_figure5(scores, out_dir / "figure5.png").name)
@@ -150,22 +167,28 @@ PUBLISHED = {"babyai": {"gato": 93.2, "jat": 99.0}, "metaworld": {"gato": 87.0, 
 
 
 def domain_table_markdown(info: dict) -> str:
-    """The per-domain table of an ``eval_info.json`` dict beside the published scores, as Markdown."""
+    """The per-domain table of an ``eval_info.json`` dict beside the published scores, as Markdown. With a
+    ``coverage`` entry the tasks column reads "scored of registered", and domains with no scored task get a
+    row too."""
 
     def f(x):
         return "–" if x is None else f"{x:.1f}"
 
-    tasks = info["tasks"]
+    tasks, cov, doms = info["tasks"], info.get("coverage", {}), info["domains"]
     lines = [
         "| domain | tasks | episodes per task | mean | IQM | 95% CI (IQM) | Gato (paper) | JAT |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for d, s in info["domains"].items():
+    for d in sorted(set(doms) | set(cov), key=lambda k: (k == ALL, k)):
+        s, pub = doms.get(d), PUBLISHED.get(d, {})
+        n = f"{cov[d]['scored']} of {cov[d]['registered']}" if d in cov else str(s["tasks"])
+        if s is None:
+            lines.append(f"| {d} | {n} | – | – | – | – | {f(pub.get('gato'))} | {f(pub.get('jat'))} |")
+            continue
         eps = sorted({tasks[t]["episodes"] for t in s["task_ids"]})
         eps_s = str(eps[0]) if len(eps) == 1 else f"{eps[0]}–{eps[-1]}"
-        pub = PUBLISHED.get(d, {})
         lines.append(
-            f"| {d} | {s.get('tasks', '')} | {eps_s} | {f(s['mean'])} | {f(s['iqm'])} | "
+            f"| {d} | {n} | {eps_s} | {f(s['mean'])} | {f(s['iqm'])} | "
             f"[{f(s['ci_low'])}, {f(s['ci_high'])}] | {f(pub.get('gato'))} | {f(pub.get('jat'))} |"
         )
     return "\n".join(lines)
@@ -191,9 +214,11 @@ def task_table_markdown(info: dict) -> str:
     return "\n".join(lines)
 
 
-def merge_reports(dirs, out_dir: str | Path, *, resamples: int = 2000, seed: int = 0) -> dict:
+def merge_reports(dirs, out_dir: str | Path, *, resamples: int = 2000, seed: int = 0,
+                  registered: dict[str, list[str]] | None = None) -> dict:  # fmt: skip
     """One report (``eval_info.json`` + ``figure5.png`` in ``out_dir``) from several ``gato eval`` outputs of
-    the same checkpoint, e.g. one run per domain. Refuses different checkpoints or a task scored twice."""
+    the same checkpoint, e.g. one run per domain. Refuses different checkpoints or a task scored twice.
+    ``registered`` adds the ``coverage`` of those tasks (:func:`coverage`)."""
     infos = []
     for d in dirs:
         f = Path(d) / "eval_info.json"
@@ -214,7 +239,7 @@ def merge_reports(dirs, out_dir: str | Path, *, resamples: int = 2000, seed: int
     config = {"merged_from": [d for d, _ in infos], "configs": [i["config"] for _, i in infos]}
     seeds = {i["config"].get("seed") for _, i in infos}
     seed = seeds.pop() if len(seeds) == 1 and None not in seeds else seed  # the runs' bootstrap seed
-    return write_report(out_dir, tasks, config=config, resamples=resamples, seed=seed, vl=vl)
+    return write_report(out_dir, tasks, config=config, resamples=resamples, seed=seed, vl=vl, registered=registered)
 
 
 def _default(o):
