@@ -7,7 +7,9 @@ In closed loop it holds the policy's own. Here each stored expert episode's obse
 expert's, so errors do not compound. If a task's agreement here is far below its teacher-forced accuracy,
 the model's accuracy came from reading the expert's action history, not the observations.
 
-Discrete actions: ``agreement`` is the fraction of steps where the chosen action equals the expert's.
+Discrete actions: ``agreement`` is the fraction of steps where the chosen action equals the expert's, and
+``policy_top_action`` / ``policy_top_share`` name the policy's most frequent action and its share of the steps
+(beside the expert's): a share near 1 is a constant policy, whatever the states.
 Continuous actions: ``mean_abs_error`` is the mean absolute difference per action dimension.
 
     python bench/expert_state_replay.py [--checkpoint demo/run] [--data demo/data] [--episodes 5]
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections import Counter
 
 import gymnasium as gym
 import numpy as np
@@ -37,7 +40,7 @@ def replay(model, task_dir, tokenizer, *, episodes: int, max_steps: int) -> dict
     task = load_episodes(task_dir)
     spec = TimestepSpec(task.observation_space, task.action_space)
     continuous = isinstance(task.action_space, gym.spaces.Box)
-    hits, errors, steps = 0, [], 0
+    hits, errors, steps, chosen_n, expert_n = 0, [], 0, Counter(), Counter()
     for ep in task.episodes[:episodes]:
         policy = GatoPolicy(model, spec, text_tokenizer=tokenizer)
         observations, actions = unflatten_dict(ep.observations), unflatten_dict(ep.actions)
@@ -48,12 +51,18 @@ def replay(model, task_dir, tokenizer, *, episodes: int, max_steps: int) -> dict
                 errors.append(np.abs(chosen.astype(np.float64) - expert).mean())
             else:
                 hits += int(np.array_equal(chosen, expert))
+                chosen_n[tuple(chosen.ravel().tolist())] += 1
+                expert_n[tuple(expert.ravel().tolist())] += 1
             steps += 1
     out = {"episodes": min(episodes, len(task.episodes)), "steps": steps}
     if continuous:
         out["mean_abs_error"] = float(np.mean(errors))
     else:
         out["agreement"] = hits / max(steps, 1)
+        for who, n in (("policy", chosen_n), ("expert", expert_n)):
+            ((a, k),) = n.most_common(1) or [((), 0)]
+            out[f"{who}_top_action"] = list(a)
+            out[f"{who}_top_share"] = k / max(steps, 1)
     return out
 
 
@@ -72,9 +81,14 @@ def main() -> None:
             print(f"{d.name:50s} skipped: not an agent task", flush=True)
             continue
         tasks[d.name] = fig = replay(model, d, tokenizer, episodes=args.episodes, max_steps=args.max_steps)
-        what = (
-            f"agreement {fig['agreement']:.3f}" if "agreement" in fig else f"mean |error| {fig['mean_abs_error']:.3f}"
-        )
+        if "agreement" in fig:
+            what = (
+                f"agreement {fig['agreement']:.3f}  policy's top action {fig['policy_top_action']} on "
+                f"{fig['policy_top_share']:.2f} of steps (expert's {fig['expert_top_action']} on "
+                f"{fig['expert_top_share']:.2f})"
+            )
+        else:
+            what = f"mean |error| {fig['mean_abs_error']:.3f}"
         print(f"{d.name:50s} {what}  ({fig['steps']} steps)", flush=True)
     result = {"checkpoint": str(ckpt), "tasks": tasks, "seconds": time.perf_counter() - t0}
     result["machine"] = machine_info()
