@@ -135,3 +135,12 @@ def test_expert_requires_reset_and_bad_ids_raise():
         BabyAIBotExpert().act(None)
     with pytest.raises(ValueError, match="BabyAI-Nope-v0"):
         BabyAIEnv("BabyAI-Nope-v0")
+
+
+def test_long_levels_get_an_episode_budget_that_scales_with_their_step_limit():
+    from gato.data.registry import get_task
+    from gato.envs.babyai import EPISODE_TIMEOUT_S, STEP_TIMEOUT_S
+
+    boss = get_task("babyai/BabyAI-BossLevel-v0")
+    assert boss.max_episode_steps == 4608 and boss.episode_timeout_s == pytest.approx(STEP_TIMEOUT_S * 4608)
+    assert get_task("babyai/BabyAI-GoToLocal-v0").episode_timeout_s == EPISODE_TIMEOUT_S  # 64 steps: the floor

@@ -77,3 +77,32 @@ def test_max_steps_caps_episodes_and_measures_references_under_the_cap(toy_provi
     assert loose["max_steps"] == 6 and loose["returns_source"] == {"random": "card", "expert": "card"}
     with pytest.raises(SystemExit, match="--max-steps must be >= 1"):
         main([*common, "--out", str(tmp_path / "bad"), "--max-steps", "0"])
+
+
+def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_path, capsys):
+    common = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "4", "--batch", "2",
+              "--reference-episodes", "2", "--max-context", "64"]  # fmt: skip
+    full = tmp_path / "full"
+    assert main([*common, "--out", str(full)]) == 0
+    want = json.loads((full / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
+    lines = (full / "episodes.jsonl").read_text().splitlines()
+    head = [ln for ln in lines if '"episode"' not in ln]  # the key, then the measured reference returns
+    eps = [ln for ln in lines if '"episode"' in ln]
+    assert len(head) == 2 and len(eps) == 4
+    # a run stopped after two episodes, while it wrote the third
+    part = tmp_path / "part"
+    part.mkdir()
+    (part / "episodes.jsonl").write_text("\n".join([*head, eps[0], eps[1]]) + "\n" + eps[2][:30])
+    capsys.readouterr()
+    assert main([*common, "--out", str(part)]) == 0
+    out = capsys.readouterr().out
+    assert "2 of 4 episodes done" in out and "measuring" not in out  # reference returns come from the journal
+    info = json.loads((part / "eval_info.json").read_text())
+    got = info["tasks"]["toy/Match-v0"]
+    assert got["returns"] == want["returns"] and got["normalized_score"] == want["normalized_score"]
+    assert (info["config"]["episodes_resumed"], info["config"]["episodes_run"]) == (2, 2)
+    assert len((part / "episodes.jsonl").read_text().splitlines()) == 2 + 4  # the cut line was dropped
+    assert main([*common, "--out", str(part)]) == 0  # all done: nothing runs
+    assert "4 of 4 episodes done" in capsys.readouterr().out
+    with pytest.raises(ValueError, match=r"different evaluation \(seed: 0 there, 7 now\)"):
+        main([*common, "--out", str(part), "--seed", "7"])

@@ -44,7 +44,19 @@ MISSION_CHARSET = frozenset(string.ascii_letters + string.digits + " ,.'")
 """Characters a BabyAI mission may contain (the grammar uses lowercase words, spaces and commas)."""
 
 EPISODE_TIMEOUT_S = 20.0
-"""Wall-clock backstop per episode: a BossLevel bot episode takes well under 1 s here."""
+"""Wall-clock backstop per episode, at least: a BossLevel bot episode takes well under 1 s here."""
+
+STEP_TIMEOUT_S = 0.02
+"""Per-step share of the budget for long levels (:func:`episode_timeout_s`). An evaluation worker holding 4 envs
+answers each step after up to 4 env steps of ~2 ms each (measured with both cores busy), so a policy that never
+finishes BossLevel (4,608 steps) needed 20-40 s of env time and 20 s timed it out; 0.02 s per step leaves a 2-5x
+margin and still stops a hung env."""
+
+
+def episode_timeout_s(max_steps: int) -> float:
+    """A level's episode budget: ``max(EPISODE_TIMEOUT_S, STEP_TIMEOUT_S * max_steps)`` (92 s for BossLevel)."""
+    return max(EPISODE_TIMEOUT_S, STEP_TIMEOUT_S * max_steps)
+
 
 _CARRYING = "the agent starts carrying the object to move and the bot searches the grid for it (AssertionError)"
 BOT_FAILS: dict[str, str] = {
@@ -235,8 +247,8 @@ def babyai_tasks() -> list[Task]:
                 id=f"{DOMAIN}/{env_id}",
                 make_env=_make_env_factory(env_id),
                 make_expert=None if fails else BabyAIBotExpert,
-                max_episode_steps=max_steps_bound(env_id),
-                episode_timeout_s=EPISODE_TIMEOUT_S,
+                max_episode_steps=(cap := max_steps_bound(env_id)),
+                episode_timeout_s=episode_timeout_s(cap),
                 success_key="success",
                 notes=notes,
                 tags=("babyai", "text-instruction", "discrete-action"),

@@ -104,12 +104,13 @@ Results = dict[str, list[EpisodeResult]]
 def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: int = 16, seed: int = 0,
                     temperature: float = 0.0, max_context: int = 1024, overflow_keep: float = 0.5, precision="fp32",
                     backend: str = "process", envs_per_worker: int = 1, pool=None, video_episodes: int = 0,
-                    video_dir: str | Path | None = None,
-                    on_episode: Callable[[EpisodeResult], None] | None = None) -> Results:  # fmt: skip
+                    video_dir: str | Path | None = None, on_episode: Callable[[EpisodeResult], None] | None = None,
+                    done: dict[str, list[EpisodeResult]] | None = None) -> Results:  # fmt: skip
     """Run ``episodes`` episodes of every task with up to ``batch_size`` environments at once.
 
     Returns ``{task_id: [EpisodeResult sorted by index]}``. The first ``video_episodes`` episodes of each
-    task are rendered (``rgb_array``) and written to ``video_dir/<task>__ep<i>.mp4``.
+    task are rendered (``rgb_array``) and written to ``video_dir/<task>__ep<i>.mp4``. ``done`` holds episodes
+    finished earlier (a resumed run, :mod:`gato.evaluate.journal`): they are returned as they are, not run.
     """
     if episodes < 1 or batch_size < 1:
         raise ValueError(f"episodes={episodes} and batch_size={batch_size} must be >= 1")
@@ -119,7 +120,10 @@ def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: 
         raise ValueError("video_episodes > 0 needs video_dir")
     policy_kw = dict(temperature=temperature, max_context=max_context, overflow_keep=overflow_keep, seed=seed,
                      precision=precision)  # fmt: skip
-    run = _Evaluation(model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw)
+    run = _Evaluation(model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw,
+                      done or {})  # fmt: skip
+    if not any(run.queues):
+        return {k: sorted(v, key=lambda r: r.index) for k, v in run.results.items()}
     own_pool = pool is None
     run.pool = pool if pool is not None else make_pool(backend, len(run.live), envs_per_worker)
     try:
@@ -133,7 +137,8 @@ def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: 
 class _Evaluation:
     """State of :func:`evaluate_policy`: slots, their live episodes, the per-group policies and queues."""
 
-    def __init__(self, model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw):
+    def __init__(self, model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw,
+                 done):  # fmt: skip
         groups = sorted({t.parallel_actions for t in tasks})  # no parallel sampling first
         share = [sum(1 for t in tasks if t.parallel_actions == g) / len(tasks) for g in groups]
         sizes = _split(batch_size, share)
@@ -148,11 +153,13 @@ class _Evaluation:
             )  # fmt: skip
             for g, n in zip(groups, sizes)
         ]
-        self.queues = [deque((t, i) for t in tasks if t.parallel_actions == g for i in range(episodes)) for g in groups]
+        skip = {(r.task_id, r.index) for eps in done.values() for r in eps}
+        todo = [(t, i) for t in tasks for i in range(episodes) if (t.task_id, i) not in skip]
+        self.queues = [deque((t, i) for t, i in todo if t.parallel_actions == g) for g in groups]
         self.slot_group = [g for g, n in enumerate(sizes) for _ in range(n)]
         self.live: list[_Live | None] = [None] * len(self.slot_group)
         self.built: list[tuple | None] = [None] * len(self.slot_group)  # (task, render) whose env the slot holds
-        self.results: dict[str, list[EpisodeResult]] = {t.task_id: [] for t in tasks}
+        self.results: dict[str, list[EpisodeResult]] = {t.task_id: list(done.get(t.task_id, [])) for t in tasks}
         self.seed, self.video_episodes, self.video_dir, self.on_episode = seed, video_episodes, video_dir, on_episode
         self.pool = None
 

@@ -7,6 +7,9 @@ holds the task); the prompt is a kept (§3.1-filtered, i.e. successful) demonstr
 the spot with ``reference_episodes`` rollouts of the random policy and of the task's expert (when it has
 one); ``returns_source`` in the report says which. Without ``data_dir`` the policy runs unprompted.
 
+Every finished episode is appended to ``OUT/episodes.jsonl`` (:mod:`gato.evaluate.journal`), and a run
+started again with the same settings and ``OUT`` runs only the episodes that the journal does not hold.
+
 ``max_steps`` caps every episode below its task's ``max_episode_steps`` (e.g. Atari's 27,000, which a policy
 that never serves the ball plays out in full). A capped task ignores its card's returns, which are of whole
 episodes, and measures its random and expert returns under the same cap, so the normalized score compares
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import EvalTask, evaluate_policy, run_rollouts
 
@@ -199,11 +203,18 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
             f"--parallel-actions selects {parallel} but {ckpt} was not trained with zero_action_inputs=True "
             "(appendix G: parallel sampling needs zeroed action input embeddings)"
         )
-    refs = reference_returns(cfg, {tid: m for tid, (_, m) in prepared.items()}, log=log)
+    journal = Journal(cfg.out, journal_key(cfg, ckpt, task_ids, max_context))
+    if journal.resumed:
+        log(f"resuming from {journal.path}: {journal.resumed} of {len(task_ids) * cfg.episodes} episodes done")
+    refs = journal.references
+    if refs is None or set(refs) != set(task_ids):
+        refs = reference_returns(cfg, {tid: m for tid, (_, m) in prepared.items()}, log=log)
+        journal.record_references(refs)
     t0 = time.perf_counter()
-    n_done = [0]
+    n_done = [journal.resumed]
 
     def on_episode(r) -> None:
+        journal.record_episode(r)
         n_done[0] += 1
         ret = "" if r.episode_return is None else f" return {r.episode_return:.2f}"
         log(f"[{n_done[0]}/{len(task_ids) * cfg.episodes}] {r.task_id} ep {r.index}: {r.status}{ret}")
@@ -213,7 +224,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
             model, [et for et, _ in prepared.values()], episodes=cfg.episodes, batch_size=cfg.batch, seed=cfg.seed,
             temperature=cfg.temperature, max_context=max_context, precision=cfg.precision, backend=cfg.backend,
             envs_per_worker=cfg.envs_per_worker, video_episodes=cfg.video_episodes if cfg.video else 0,
-            video_dir=Path(cfg.out) / "videos", on_episode=on_episode,
+            video_dir=Path(cfg.out) / "videos", on_episode=on_episode, done=journal.episodes,
         )  # fmt: skip
     wall = time.perf_counter() - t0
     tasks = {}
@@ -230,9 +241,18 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
             tasks[tid]["videos"] = videos
     config = {k: v for k, v in vars(cfg).items() if k != "extra"} | {
         "checkpoint_resolved": str(ckpt), "max_context_used": max_context, "model": model.config.to_dict(),
-        "wall_s": round(wall, 3), "episodes_per_s": round(len(task_ids) * cfg.episodes / wall, 4),
+        "wall_s": round(wall, 3), "episodes_run": n_done[0] - journal.resumed, "episodes_resumed": journal.resumed,
+        "episodes_per_s": round((n_done[0] - journal.resumed) / wall, 4) if wall > 0 else None,
     }  # fmt: skip
     return write_report(cfg.out, tasks, config=config, seed=cfg.seed, vl=vl)
+
+
+def journal_key(cfg: SuiteConfig, ckpt: Path, task_ids: list[str], max_context: int) -> dict:
+    """What decides an episode's outcome (batch size, workers and timeouts do not): a resumed run must match."""
+    fields = ("episodes", "seed", "data", "temperature", "parallel_actions", "prompt_tokens", "prompt_from",
+              "reference_episodes", "max_steps", "tokenizer", "precision", "device")  # fmt: skip
+    return {"checkpoint": str(ckpt), "weights": weights_stamp(ckpt), "tasks": sorted(task_ids),
+            "max_context": max_context} | {k: getattr(cfg, k) for k in fields}  # fmt: skip
 
 
 VL_DOMAINS = ("text", "vision")  # dataset-only domains: scored by gato.vl.evaluate, not by rollouts

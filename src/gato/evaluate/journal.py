@@ -1,0 +1,98 @@
+"""Episode journal of a ``gato eval`` run: a stopped run loses nothing it finished.
+
+``OUT/episodes.jsonl`` opens with the run's *key*: everything that decides an episode's outcome (the
+checkpoint and its weights file, the resolved task ids, episodes, seed, temperature, context, prompt, step cap,
+precision, parallel sampling, data, tokenizer, reference episodes). One line follows per finished episode,
+and one per set of reference returns once they are known. A run whose ``OUT`` holds a journal with the same
+key takes the finished ``ok`` episodes and the reference returns from it, and runs only the rest. Failed
+episodes are run again, because their failures (a timeout under load, a dead worker) are mostly transient.
+A journal with a different key is refused, naming the fields that differ.
+
+Episode ``i`` of a task uses seed ``seed + i``, and a row's window never depends on the batch
+(:mod:`gato.evaluate.policy`), so a resumed run reports what an uninterrupted one would (tested). Text and
+vision tasks (:func:`gato.evaluate.suite.evaluate_vl_patterns`) are not journaled: they take minutes, not hours.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from gato.evaluate.runner import EpisodeResult
+
+JOURNAL = "episodes.jsonl"
+FORMAT = 1
+
+
+def weights_stamp(checkpoint: Path) -> dict:
+    """Size and modification time of the checkpoint's weights: a retrained checkpoint in the same directory
+    gets a new key (hashing a multi-GB file on every start would cost more than it saves)."""
+    from gato.model.modeling_gato import WEIGHTS_FILE
+
+    st = (Path(checkpoint) / WEIGHTS_FILE).stat()
+    return {"bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+class Journal:
+    """Append-only record of a run's finished episodes and reference returns (see the module docstring)."""
+
+    def __init__(self, out_dir: str | Path, key: dict):
+        self.path = Path(out_dir) / JOURNAL
+        self.key = json.loads(json.dumps(key))  # as it reads back from disk
+        self.episodes: dict[str, list[EpisodeResult]] = {}
+        self.references: dict | None = None
+        if self.path.is_file() and self.path.stat().st_size > 0:
+            self._load()
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.write_text(json.dumps({"journal": FORMAT, "key": self.key}) + "\n")
+
+    @property
+    def resumed(self) -> int:
+        """How many finished episodes the journal already held."""
+        return sum(len(v) for v in self.episodes.values())
+
+    def _load(self) -> None:
+        text = self.path.read_text()
+        if not text.endswith("\n"):  # the last line was cut by the stop: drop it so appends stay line-aligned
+            text = text[: text.rfind("\n") + 1]
+            self.path.write_text(text)
+        lines = text.splitlines()
+        try:
+            header = json.loads(lines[0]) if lines else {}
+        except json.JSONDecodeError:
+            header = {}
+        if header.get("journal") != FORMAT or "key" not in header:
+            msg = f"{self.path} is not a gato eval journal (format {FORMAT}): delete it or use another --out"
+            raise ValueError(msg)
+        old = header["key"]
+        if old != self.key:
+            diff = sorted(k for k in set(old) | set(self.key) if old.get(k) != self.key.get(k))
+            shown = "; ".join(f"{k}: {old.get(k)!r} there, {self.key.get(k)!r} now" for k in diff)
+            raise ValueError(
+                f"{self.path} holds episodes of a different evaluation ({shown[:600]}); use another --out, or "
+                "delete the journal to start over"
+            )
+        done: dict[tuple[str, int], EpisodeResult] = {}
+        for line in lines[1:]:
+            rec = json.loads(line)
+            if "episode" in rec:
+                r = EpisodeResult(**rec["episode"])
+                if r.status == "ok":
+                    done[(r.task_id, r.index)] = r
+            elif "references" in rec:
+                self.references = rec["references"]
+        for (tid, _), r in sorted(done.items()):
+            self.episodes.setdefault(tid, []).append(r)
+
+    def _append(self, rec: dict) -> None:
+        with self.path.open("a") as f:
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+
+    def record_episode(self, r: EpisodeResult) -> None:
+        self._append({"episode": r.to_dict()})
+
+    def record_references(self, refs: dict) -> None:
+        self.references = json.loads(json.dumps(refs))
+        self._append({"references": self.references})
