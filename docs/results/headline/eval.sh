@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Headline evaluation (README "Headline run"): 20 prompted episodes per task, one `gato eval` per domain group
 # (rows of one group have similar step lengths, so batches waste little padding), most important first, then
-# one merged report over the groups that finished. A group whose eval_info.json exists is skipped, so a
-# stopped run continues where it stopped. BabyAI and Meta-World use the fixed spreads in eval_subset.txt
+# one merged report over the groups that finished. A group whose eval_info.json exists is skipped, and a
+# group that was stopped resumes from its episode journal (OUT/GROUP/episodes.jsonl), so nothing finished is lost. BabyAI and Meta-World use the fixed spreads in eval_subset.txt
 # (line 1: every 16th BabyAI level in sorted order; line 2: every 10th Meta-World task; line 3: every 16th
 # BabyAI level from the 9th) first, so that an early stop still covers every domain; lines 9-11 hold the other
 # 45 Meta-World tasks and lines 4-8 the other 80 BabyAI levels (about 3.5 CPU hours; BabyAI has the paper's
