@@ -122,15 +122,14 @@ def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: 
                      precision=precision)  # fmt: skip
     run = _Evaluation(model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw,
                       done or {})  # fmt: skip
-    if not any(run.queues):
-        return {k: sorted(v, key=lambda r: r.index) for k, v in run.results.items()}
-    own_pool = pool is None
-    run.pool = pool if pool is not None else make_pool(backend, len(run.live), envs_per_worker)
-    try:
-        run.run()
-    finally:
-        if own_pool:
-            run.pool.close()
+    if any(run.queues):  # a resumed run may have nothing left to run
+        own_pool = pool is None
+        run.pool = pool if pool is not None else make_pool(backend, len(run.live), envs_per_worker)
+        try:
+            run.run()
+        finally:
+            if own_pool:
+                run.pool.close()
     return {k: sorted(v, key=lambda r: r.index) for k, v in run.results.items()}
 
 

@@ -206,8 +206,8 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     journal = Journal(cfg.out, journal_key(cfg, ckpt, task_ids, max_context))
     if journal.resumed:
         log(f"resuming from {journal.path}: {journal.resumed} of {len(task_ids) * cfg.episodes} episodes done")
-    refs = journal.references
-    if refs is None or set(refs) != set(task_ids):
+    refs = journal.references  # the key holds the task ids, so journaled references cover every task
+    if refs is None:
         refs = reference_returns(cfg, {tid: m for tid, (_, m) in prepared.items()}, log=log)
         journal.record_references(refs)
     t0 = time.perf_counter()
