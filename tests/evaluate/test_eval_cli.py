@@ -86,9 +86,10 @@ def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_p
     assert main([*common, "--out", str(full)]) == 0
     want = json.loads((full / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
     lines = (full / "episodes.jsonl").read_text().splitlines()
-    head = [ln for ln in lines if '"episode"' not in ln]  # the key, then the measured reference returns
+    head = [ln for ln in lines if '"episode"' not in ln and '"reference_episode"' not in ln]  # key, references
+    refs = [ln for ln in lines if '"reference_episode"' in ln]  # 2 random and 2 expert rollouts
     eps = [ln for ln in lines if '"episode"' in ln]
-    assert len(head) == 2 and len(eps) == 4
+    assert len(head) == 2 and len(refs) == 4 and len(eps) == 4
     # a run stopped after two episodes, while it wrote the third
     part = tmp_path / "part"
     part.mkdir()
@@ -106,3 +107,16 @@ def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_p
     assert "4 of 4 episodes done" in capsys.readouterr().out
     with pytest.raises(ValueError, match=r"different evaluation \(seed: 0 there, 7 now\)"):
         main([*common, "--out", str(part), "--seed", "7"])
+    # a run stopped during its reference rollouts keeps the ones that finished
+    early = tmp_path / "early"
+    early.mkdir()
+    (early / "episodes.jsonl").write_text("\n".join([head[0], *refs[:3]]) + "\n")
+    capsys.readouterr()
+    assert main([*common, "--out", str(early)]) == 0
+    out = capsys.readouterr().out
+    assert "(2 episodes resumed from the journal)" in out and "(1 episodes resumed from the journal)" in out
+    lines = (early / "episodes.jsonl").read_text().splitlines()
+    assert sum('"reference_episode"' in ln for ln in lines) == 4  # only the missing one ran
+    got = json.loads((early / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
+    for k in ("random_return", "expert_return", "returns", "normalized_score"):
+        assert got[k] == want[k], k

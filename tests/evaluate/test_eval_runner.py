@@ -79,6 +79,20 @@ def test_reference_rollouts(toy_provider):
     assert [r.status for r in hang] == ["ok", "timeout"]
 
 
+def test_reference_rollouts_skip_the_episodes_already_done(toy_provider):
+    seen = []
+    full = run_rollouts(["toy/Match-v0"], "random", episodes=3, num_envs=2, on_episode=seen.append)["toy/Match-v0"]
+    assert sorted(r.index for r in seen) == [0, 1, 2]
+    seen.clear()
+    again = run_rollouts(["toy/Match-v0"], "random", episodes=3, num_envs=2, on_episode=seen.append,
+                         done={"toy/Match-v0": [full[2], full[0]]})["toy/Match-v0"]  # fmt: skip
+    assert [r.index for r in seen] == [1]  # only the missing episode ran
+    assert [r.to_dict() for r in again] == [r.to_dict() for r in full]
+    seen.clear()
+    run_rollouts(["toy/Match-v0"], "random", episodes=3, on_episode=seen.append, done={"toy/Match-v0": full})
+    assert seen == []  # nothing left: no pool is started either
+
+
 def test_torch_experts_in_forked_workers_after_the_parent_used_its_threads(toy_provider):
     """A forked env worker inherits no OpenMP threads: without setting torch to one thread there, an expert's
     first parallel op (a kept Atari expert's conv in a reference rollout) waits forever."""

@@ -3,8 +3,9 @@
 ``OUT/episodes.jsonl`` opens with the run's *key*: everything that decides an episode's outcome (the
 checkpoint and its weights file, the resolved task ids, episodes, seed, temperature, context, prompt, step cap,
 precision, parallel sampling, data, tokenizer, reference episodes). One line follows per finished episode,
-and one per set of reference returns once they are known. A run whose ``OUT`` holds a journal with the same
-key takes the finished ``ok`` episodes and the reference returns from it, and runs only the rest. Failed
+one per measured reference episode (random or expert rollouts of tasks without usable card returns), and one
+per set of reference returns once they are known. A run whose ``OUT`` holds a journal with the same key takes
+the finished ``ok`` episodes, reference episodes and reference returns from it, and runs only the rest. Failed
 episodes are run again, because their failures (a timeout under load, a dead worker) are mostly transient.
 A journal with a different key is refused, naming the fields that differ.
 
@@ -41,6 +42,7 @@ class Journal:
         self.key = json.loads(json.dumps(key))  # as it reads back from disk
         self.episodes: dict[str, list[EpisodeResult]] = {}
         self.references: dict | None = None
+        self.reference_episodes: dict[str, dict[str, list[EpisodeResult]]] = {}  # kind -> task -> ok episodes
         if self.path.is_file() and self.path.stat().st_size > 0:
             self._load()
         else:
@@ -74,16 +76,25 @@ class Journal:
                 "delete the journal to start over"
             )
         done: dict[tuple[str, int], EpisodeResult] = {}
+        refs_done: dict[tuple[str, str, int], EpisodeResult] = {}
         for line in lines[1:]:
             rec = json.loads(line)
             if "episode" in rec:
                 r = EpisodeResult(**rec["episode"])
                 if r.status == "ok":
                     done[(r.task_id, r.index)] = r
+            elif "reference_episode" in rec:
+                ref = dict(rec["reference_episode"])
+                kind = ref.pop("policy")
+                r = EpisodeResult(**ref)
+                if r.status == "ok":
+                    refs_done[(kind, r.task_id, r.index)] = r
             elif "references" in rec:
                 self.references = rec["references"]
         for (tid, _), r in sorted(done.items()):
             self.episodes.setdefault(tid, []).append(r)
+        for (kind, tid, _), r in sorted(refs_done.items()):
+            self.reference_episodes.setdefault(kind, {}).setdefault(tid, []).append(r)
 
     def _append(self, rec: dict) -> None:
         with self.path.open("a") as f:
@@ -92,6 +103,10 @@ class Journal:
 
     def record_episode(self, r: EpisodeResult) -> None:
         self._append({"episode": r.to_dict()})
+
+    def record_reference_episode(self, kind: str, r: EpisodeResult) -> None:
+        """One finished rollout of the ``kind`` (random or expert) reference policy."""
+        self._append({"reference_episode": {"policy": kind, **r.to_dict()}})
 
     def record_references(self, refs: dict) -> None:
         self.references = json.loads(json.dumps(refs))

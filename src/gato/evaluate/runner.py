@@ -287,17 +287,28 @@ class _Evaluation:
 
 def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int = 0, num_envs: int = 4,
                  timeout_s: float | None = None, backend: str = "process", pool=None,
-                 max_steps: int | None = None) -> Results:  # fmt: skip
+                 max_steps: int | None = None, on_episode: Callable[[EpisodeResult], None] | None = None,
+                 done: dict[str, list[EpisodeResult]] | None = None) -> Results:  # fmt: skip
     """Reference episodes of the tasks' ``"random"`` policy or ``"expert"`` (seeds ``seed + 10**6 + i``),
     whole episodes inside the workers, with the same timeouts and isolation as :func:`evaluate_policy`;
-    ``max_steps`` caps every episode (None: each task's ``max_episode_steps``)."""
+    ``max_steps`` caps every episode (None: each task's ``max_episode_steps``). ``on_episode`` sees each
+    episode as it ends; ``done`` holds episodes already run (a resumed run's journal), returned as they are."""
     from gato.data.registry import get_task
 
-    items = deque((tid, i) for tid in task_ids for i in range(episodes))
+    done = done or {}
+    results: dict[str, list[EpisodeResult]] = {tid: [] for tid in task_ids}
+    have: set[tuple[str, int]] = set()
+    for tid in task_ids:
+        for r in done.get(tid, []):
+            if r.index < episodes and (tid, r.index) not in have:
+                have.add((tid, r.index))
+                results[tid].append(r)
+    items = deque((tid, i) for tid in task_ids for i in range(episodes) if (tid, i) not in have)
+    if not items:
+        return {k: sorted(v, key=lambda r: r.index) for k, v in results.items()}
     budgets = {tid: timeout_s if timeout_s is not None else get_task(tid).episode_timeout_s for tid in task_ids}
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(backend, min(num_envs, len(items)))
-    results: dict[str, list[EpisodeResult]] = {tid: [] for tid in task_ids}
     live: dict[int, list] = {}  # slot -> [task, index, phase, deadline]
     built: dict[int, str] = {}
 
@@ -309,10 +320,13 @@ def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int =
             live[s] = [tid, i, "prepare", time.monotonic() + STARTUP_ALLOWANCE_S]
             pool.send(s, "prepare", tid, False)
 
-    def record(tid, i, status, error=None) -> EpisodeResult:
+    def record(tid, i, status, error=None, outcome=None) -> None:
         res = EpisodeResult(tid, i, seed + REFERENCE_SEED_OFFSET + i, status, error=error)
+        if outcome is not None:
+            res.episode_return, res.length, res.success, res.terminated, res.truncated = outcome
         results[tid].append(res)
-        return res
+        if on_episode is not None:
+            on_episode(res)
 
     try:
         while items or live:
@@ -331,8 +345,7 @@ def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int =
                     built[s] = tid
                     send(s, tid, i)
                 else:
-                    res = record(tid, i, "ok")
-                    res.episode_return, res.length, res.success, res.terminated, res.truncated = rest[0]
+                    record(tid, i, "ok", outcome=rest[0])
             now = time.monotonic()
             for s, (tid, _, phase, deadline) in list(live.items()):
                 if s in live and now > deadline:

@@ -130,9 +130,12 @@ def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: in
     return et, meta
 
 
-def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print) -> dict[str, dict]:
+def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print, on_episode=None,
+                      done: dict[str, dict] | None = None) -> dict[str, dict]:  # fmt: skip
     """``{task: {random_return, expert_return, returns_source}}`` from cards, else measured here (always
-    measured for tasks capped by ``cfg.max_steps``: card returns are of uncapped episodes)."""
+    measured for tasks capped by ``cfg.max_steps``: card returns are of uncapped episodes). ``on_episode(kind,
+    result)`` sees each measured episode as it ends; ``done[kind][task]`` holds episodes a stopped run
+    already measured (:class:`~gato.evaluate.journal.Journal`), which are not run again."""
     out: dict[str, dict] = {}
     need = {"random": [], "expert": []}
     for tid, m in metas.items():
@@ -149,12 +152,15 @@ def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print) -> di
     for kind, tids in need.items():
         if not tids:
             continue
+        kept = sum(len((done or {}).get(kind, {}).get(tid, [])) for tid in tids)
         log(
             f"measuring {kind} returns ({cfg.reference_episodes} episodes) for {len(tids)} task(s) without "
-            "usable card returns"
+            "usable card returns" + (f" ({kept} episodes resumed from the journal)" if kept else "")
         )
+        hook = None if on_episode is None else (lambda r, kind=kind: on_episode(kind, r))
         res = run_rollouts(tids, kind, episodes=cfg.reference_episodes, seed=cfg.seed, num_envs=cfg.batch,
-                           timeout_s=cfg.timeout_s, backend=cfg.backend, max_steps=cfg.max_steps)  # fmt: skip
+                           timeout_s=cfg.timeout_s, backend=cfg.backend, max_steps=cfg.max_steps,
+                           on_episode=hook, done=(done or {}).get(kind))  # fmt: skip
         for tid, eps in res.items():
             rets = [r.episode_return for r in eps if r.status == "ok"]
             fails = len(eps) - len(rets)
@@ -208,7 +214,9 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         log(f"resuming from {journal.path}: {journal.resumed} of {len(task_ids) * cfg.episodes} episodes done")
     refs = journal.references  # the key holds the task ids, so journaled references cover every task
     if refs is None:
-        refs = reference_returns(cfg, {tid: m for tid, (_, m) in prepared.items()}, log=log)
+        metas = {tid: m for tid, (_, m) in prepared.items()}
+        refs = reference_returns(cfg, metas, log=log, on_episode=journal.record_reference_episode,
+                                 done=journal.reference_episodes)  # fmt: skip
         journal.record_references(refs)
     t0 = time.perf_counter()
     n_done = [journal.resumed]
