@@ -11,6 +11,7 @@
 # cap). A capped task's random and expert returns are measured under the same cap (10 episodes each), not
 # read from its card. All of it takes several CPU hours, over several sessions.
 #   bash docs/results/headline/eval.sh [CHECKPOINT_OR_RUN] [OUT]
+#   LIST_GROUPS=1 bash docs/results/headline/eval.sh    # print the group names in order, run nothing
 set -u
 C=${1:-runs/headline-small}
 OUT=${2:-runs/headline-eval}
@@ -19,6 +20,7 @@ SUBSET=$(dirname "$0")/eval_subset.txt
 common=(--checkpoint "$C" --data data/all --episodes 20 --batch 32 --envs-per-worker 4 --seed 100000)
 run() {
   local name=$1; shift
+  if [ -n "${LIST_GROUPS:-}" ]; then echo "$name"; return; fi  # merge.sh reads the group order from here
   if [ -f "$OUT/$name/eval_info.json" ]; then echo "== $name: done already"; return; fi
   echo "== $name $(date -u +%T)"
   "$G" eval "${common[@]}" --out "$OUT/$name" --tasks "$@"
@@ -40,4 +42,4 @@ run dmc-pixels 'dmc-pixels/*'
 run babyai-b $(sed -n 3p "$SUBSET")
 for i in 1 2 3 4 5; do run "babyai-rest-$i" $(sed -n "$((i + 3))p" "$SUBSET"); done
 run atari 'atari/*' --max-steps 2500 --reference-episodes 10
-merge
+[ -n "${LIST_GROUPS:-}" ] || merge

@@ -7,8 +7,8 @@ EVAL=$1
 DOCS=$2
 WHAT=${3:-}
 G=${G:-.venv/bin/gato}
-order=(control-sokoban babyai metaworld mujoco dmc vl metaworld-rest-1 metaworld-rest-2 metaworld-rest-3 dmc-pixels
-  babyai-b babyai-rest-1 babyai-rest-2 babyai-rest-3 babyai-rest-4 babyai-rest-5 atari)
+mapfile -t order < <(LIST_GROUPS=1 bash "$(dirname "$0")/eval.sh")  # eval.sh's groups, in its order
+[ "${#order[@]}" -gt 0 ] || { echo "merge.sh: eval.sh listed no groups" >&2; exit 1; }
 groups=()
 for g in "${order[@]}"; do [ -f "$EVAL/$g/eval_info.json" ] && groups+=("$g"); done
 dirs=("${groups[@]/#/$EVAL/}")
