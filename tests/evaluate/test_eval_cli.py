@@ -120,3 +120,40 @@ def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_p
     got = json.loads((early / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
     for k in ("random_return", "expert_return", "returns", "normalized_score"):
         assert got[k] == want[k], k
+
+
+def test_a_resumed_eval_reruns_failed_reference_rollouts(toy_provider, checkpoint, tmp_path, capsys):
+    """toy/Hang-v0 hangs on odd seeds: reference rollout 1 of each policy times out, and runs again on resume."""
+    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Hang-v0", "--episodes", "1", "--batch", "2",
+            "--timeout-s", "1", "--reference-episodes", "2", "--max-context", "64",
+            "--out", str(tmp_path / "o")]  # fmt: skip
+    assert main(args) == 0
+    journal = tmp_path / "o" / "episodes.jsonl"
+    n_refs = journal.read_text().count('"reference_episode"')
+    assert n_refs == 4
+    capsys.readouterr()
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert out.count("(1 episodes resumed from the journal)") == 2  # random and expert: only the failed one ran
+    assert journal.read_text().count('"reference_episode"') == n_refs + 2
+    hang = json.loads((tmp_path / "o" / "eval_info.json").read_text())["tasks"]["toy/Hang-v0"]
+    assert hang["expert_return"] == 6.0 and "1 failed" in hang["returns_source"]["expert"]
+
+
+def test_a_journal_cut_in_its_first_line_or_of_other_data_is_handled(toy_provider, checkpoint, tmp_path):
+    from gato.data.collect import collect_task
+
+    data = tmp_path / "data"
+    collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "episodes.jsonl").write_text('{"journal": 1, "ke')  # stopped while writing its header
+    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--batch", "2",
+            "--data", str(data), "--max-context", "64", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    assert json.loads((out / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]["episodes"] == 2
+    card = data / "toy__Match-v0" / "card.json"
+    c = json.loads(card.read_text())
+    card.write_text(json.dumps(c | {"expert_return": c["expert_return"] + 1}))  # data changed under the same path
+    with pytest.raises(ValueError, match=r"different evaluation \(inputs: "):
+        main(args)

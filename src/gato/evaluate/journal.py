@@ -1,22 +1,28 @@
 """Episode journal of a ``gato eval`` run: a stopped run loses nothing it finished.
 
 ``OUT/episodes.jsonl`` opens with the run's *key*: everything that decides an episode's outcome (the
-checkpoint and its weights file, the resolved task ids, episodes, seed, temperature, context, prompt, step cap,
-precision, parallel sampling, data, tokenizer, reference episodes). One line follows per finished episode,
-one per measured reference episode (random or expert rollouts of tasks without usable card returns), and one
-per set of reference returns once they are known. A run whose ``OUT`` holds a journal with the same key takes
+checkpoint and its weights file, the resolved task ids, episodes, seed, temperature, context, prompt settings,
+each task's prompt digest and card returns, step cap, precision, parallel sampling, data, tokenizer,
+reference episodes). One line follows per finished episode, one per measured reference episode (random or
+expert rollouts of tasks without usable card returns), and one per set of reference returns once they are
+known. A run whose ``OUT`` holds a journal with the same key takes
 the finished ``ok`` episodes, reference episodes and reference returns from it, and runs only the rest. Failed
 episodes are run again, because their failures (a timeout under load, a dead worker) are mostly transient.
 A journal with a different key is refused, naming the fields that differ.
 
 Episode ``i`` of a task uses seed ``seed + i``, and a row's window never depends on the batch
-(:mod:`gato.evaluate.policy`), so a resumed run reports what an uninterrupted one would (tested). Text and
-vision tasks (:func:`gato.evaluate.suite.evaluate_vl_patterns`) are not journaled: they take minutes, not hours.
+(:mod:`gato.evaluate.policy`), so a resumed run reports what an uninterrupted one would (tested), up to
+floating-point rounding: which rows share a batched forward can change the last bits of a logit, and with it
+a near-tied greedy action. Measured reference returns with failed rollouts are measured again on resume
+(only the failed rollouts run). ``--video`` is not part of the key: a resumed run has no videos of the
+episodes it did not run. Text and vision tasks (:func:`gato.evaluate.suite.evaluate_vl_patterns`) are not
+journaled: they take minutes, not hours.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from gato.evaluate.runner import EpisodeResult
@@ -44,8 +50,10 @@ class Journal:
         self.references: dict | None = None
         self.reference_episodes: dict[str, dict[str, list[EpisodeResult]]] = {}  # kind -> task -> ok episodes
         if self.path.is_file() and self.path.stat().st_size > 0:
+            self._drop_cut_line()
+        if self.path.is_file() and self.path.stat().st_size > 0:
             self._load()
-        else:
+        else:  # a new run, or one stopped while it wrote its first line
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.path.write_text(json.dumps({"journal": FORMAT, "key": self.key}) + "\n")
 
@@ -54,12 +62,15 @@ class Journal:
         """How many finished episodes the journal already held."""
         return sum(len(v) for v in self.episodes.values())
 
+    def _drop_cut_line(self) -> None:
+        """A last line cut by the stop is dropped, so appends stay line-aligned. Truncating in place (not
+        rewriting the file) means a second stop during this cannot lose the lines before it."""
+        data = self.path.read_bytes()
+        if not data.endswith(b"\n"):
+            os.truncate(self.path, data.rfind(b"\n") + 1)
+
     def _load(self) -> None:
-        text = self.path.read_text()
-        if not text.endswith("\n"):  # the last line was cut by the stop: drop it so appends stay line-aligned
-            text = text[: text.rfind("\n") + 1]
-            self.path.write_text(text)
-        lines = text.splitlines()
+        lines = self.path.read_text().splitlines()
         try:
             header = json.loads(lines[0]) if lines else {}
         except json.JSONDecodeError:

@@ -152,13 +152,19 @@ class _Evaluation:
             )  # fmt: skip
             for g, n in zip(groups, sizes)
         ]
-        skip = {(r.task_id, r.index) for eps in done.values() for r in eps}
-        todo = [(t, i) for t in tasks for i in range(episodes) if (t.task_id, i) not in skip]
+        kept: dict[tuple[str, int], EpisodeResult] = {}  # ok episodes of these tasks, one per index, in range
+        for t in tasks:
+            for r in done.get(t.task_id, []):
+                if r.status == "ok" and 0 <= r.index < episodes:
+                    kept.setdefault((t.task_id, r.index), r)
+        todo = [(t, i) for t in tasks for i in range(episodes) if (t.task_id, i) not in kept]
         self.queues = [deque((t, i) for t, i in todo if t.parallel_actions == g) for g in groups]
         self.slot_group = [g for g, n in enumerate(sizes) for _ in range(n)]
         self.live: list[_Live | None] = [None] * len(self.slot_group)
         self.built: list[tuple | None] = [None] * len(self.slot_group)  # (task, render) whose env the slot holds
-        self.results: dict[str, list[EpisodeResult]] = {t.task_id: list(done.get(t.task_id, [])) for t in tasks}
+        self.results: dict[str, list[EpisodeResult]] = {t.task_id: [] for t in tasks}
+        for (tid, _), r in kept.items():
+            self.results[tid].append(r)
         self.seed, self.video_episodes, self.video_dir, self.on_episode = seed, video_episodes, video_dir, on_episode
         self.pool = None
 
@@ -300,7 +306,7 @@ def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int =
     have: set[tuple[str, int]] = set()
     for tid in task_ids:
         for r in done.get(tid, []):
-            if r.index < episodes and (tid, r.index) not in have:
+            if r.status == "ok" and 0 <= r.index < episodes and (tid, r.index) not in have:
                 have.add((tid, r.index))
                 results[tid].append(r)
     items = deque((tid, i) for tid in task_ids for i in range(episodes) if (tid, i) not in have)

@@ -19,6 +19,7 @@ like with like; ``max_steps`` and ``returns_source`` in the report say so.
 from __future__ import annotations
 
 import fnmatch
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -117,6 +118,9 @@ def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: in
             budget = cfg.prompt_tokens if cfg.prompt_tokens is not None else max_context // 2
             prompt = make_prompt(seqs[k], budget, where=cfg.prompt_from)
             meta["prompt"] = {"kept_episode": k, "tokens": len(prompt), "where": cfg.prompt_from, "budget": budget}
+            digest = hashlib.sha256(prompt.tokens.tobytes())
+            digest.update(prompt.patches.tobytes())
+            meta["prompt_digest"] = digest.hexdigest()[:16]
         meta["card_returns"] = {"random_return": card.get("random_return"), "expert_return": card.get("expert_return")}
     parallel = cfg.parallel_actions is not None and (
         not cfg.parallel_actions or any(fnmatch.fnmatchcase(task_id, p) for p in cfg.parallel_actions)
@@ -197,8 +201,8 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     max_context = cfg.max_context or default_max_context(ckpt)
     vl_patterns = [p for p in cfg.tasks if p.split("/", 1)[0] in VL_DOMAINS]
     control_patterns = [p for p in cfg.tasks if p not in vl_patterns]
-    vl = evaluate_vl_patterns(cfg, model, text_tokenizer, vl_patterns, max_context, log=log) if vl_patterns else {}
     if not control_patterns:
+        vl = evaluate_vl_patterns(cfg, model, text_tokenizer, vl_patterns, max_context, log=log) if vl_patterns else {}
         config = {k: v for k, v in vars(cfg).items() if k != "extra"} | {"checkpoint_resolved": str(ckpt)}
         return write_report(cfg.out, {}, config=config, seed=cfg.seed, vl=vl)
     task_ids = resolve_patterns(control_patterns)
@@ -209,11 +213,13 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
             f"--parallel-actions selects {parallel} but {ckpt} was not trained with zero_action_inputs=True "
             "(appendix G: parallel sampling needs zeroed action input embeddings)"
         )
-    journal = Journal(cfg.out, journal_key(cfg, ckpt, task_ids, max_context))
+    # opened before the text/vision metrics, so that a journal of other settings is refused at once
+    journal = Journal(cfg.out, journal_key(cfg, ckpt, prepared, max_context))
     if journal.resumed:
         log(f"resuming from {journal.path}: {journal.resumed} of {len(task_ids) * cfg.episodes} episodes done")
+    vl = evaluate_vl_patterns(cfg, model, text_tokenizer, vl_patterns, max_context, log=log) if vl_patterns else {}
     refs = journal.references  # the key holds the task ids, so journaled references cover every task
-    if refs is None:
+    if refs is None or _failed_references(refs):  # failed reference rollouts run again, like failed episodes
         metas = {tid: m for tid, (_, m) in prepared.items()}
         refs = reference_returns(cfg, metas, log=log, on_episode=journal.record_reference_episode,
                                  done=journal.reference_episodes)  # fmt: skip
@@ -255,12 +261,21 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     return write_report(cfg.out, tasks, config=config, seed=cfg.seed, vl=vl)
 
 
-def journal_key(cfg: SuiteConfig, ckpt: Path, task_ids: list[str], max_context: int) -> dict:
-    """What decides an episode's outcome (batch size, workers and timeouts do not): a resumed run must match."""
+def journal_key(cfg: SuiteConfig, ckpt: Path, prepared: dict[str, tuple[EvalTask, dict]], max_context: int) -> dict:
+    """What decides an episode's outcome (batch size, workers and timeouts do not): a resumed run must match.
+    ``inputs`` holds each task's prompt digest and card returns, so data re-collected into the same
+    ``--data`` directory between a stop and its resume is noticed, not mixed in."""
     fields = ("episodes", "seed", "data", "temperature", "parallel_actions", "prompt_tokens", "prompt_from",
               "reference_episodes", "max_steps", "tokenizer", "precision", "device")  # fmt: skip
-    return {"checkpoint": str(ckpt), "weights": weights_stamp(ckpt), "tasks": sorted(task_ids),
-            "max_context": max_context} | {k: getattr(cfg, k) for k in fields}  # fmt: skip
+    inputs = {tid: {"prompt": m.get("prompt_digest"), "card_returns": m.get("card_returns")}
+              for tid, (_, m) in sorted(prepared.items())}  # fmt: skip
+    return {"checkpoint": str(ckpt), "weights": weights_stamp(ckpt), "tasks": sorted(prepared),
+            "max_context": max_context} | {k: getattr(cfg, k) for k in fields} | {"inputs": inputs}  # fmt: skip
+
+
+def _failed_references(refs: dict) -> bool:
+    """Whether any measured reference return in ``refs`` lost episodes (a timeout, a dead worker)."""
+    return any("failed)" in src for r in refs.values() for src in r["returns_source"].values())
 
 
 VL_DOMAINS = ("text", "vision")  # dataset-only domains: scored by gato.vl.evaluate, not by rollouts
