@@ -140,7 +140,9 @@ def test_a_resumed_eval_reruns_failed_reference_rollouts(toy_provider, checkpoin
     assert hang["expert_return"] == 6.0 and "1 failed" in hang["returns_source"]["expert"]
 
 
-def test_a_journal_cut_in_its_first_line_or_of_other_data_is_handled(toy_provider, checkpoint, tmp_path):
+def test_a_journal_cut_in_its_first_line_or_of_other_data_is_handled(
+    toy_provider, checkpoint, tmp_path, capsys, monkeypatch
+):
     from gato.data.collect import collect_task
 
     data = tmp_path / "data"
@@ -152,6 +154,10 @@ def test_a_journal_cut_in_its_first_line_or_of_other_data_is_handled(toy_provide
             "--data", str(data), "--max-context", "64", "--out", str(out)]  # fmt: skip
     assert main(args) == 0
     assert json.loads((out / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]["episodes"] == 2
+    monkeypatch.chdir(checkpoint.parent)  # the same checkpoint named by a relative path resumes the same run
+    capsys.readouterr()
+    assert main([a if a != str(checkpoint) else checkpoint.name for a in args]) == 0
+    assert "2 of 2 episodes done" in capsys.readouterr().out
     card = data / "toy__Match-v0" / "card.json"
     c = json.loads(card.read_text())
     card.write_text(json.dumps(c | {"expert_return": c["expert_return"] + 1}))  # data changed under the same path

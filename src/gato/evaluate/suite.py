@@ -269,7 +269,7 @@ def journal_key(cfg: SuiteConfig, ckpt: Path, prepared: dict[str, tuple[EvalTask
               "reference_episodes", "max_steps", "tokenizer", "precision", "device")  # fmt: skip
     inputs = {tid: {"prompt": m.get("prompt_digest"), "card_returns": m.get("card_returns")}
               for tid, (_, m) in sorted(prepared.items())}  # fmt: skip
-    return {"checkpoint": str(ckpt), "weights": weights_stamp(ckpt), "tasks": sorted(prepared),
+    return {"checkpoint": str(Path(ckpt).resolve()), "weights": weights_stamp(ckpt), "tasks": sorted(prepared),
             "max_context": max_context} | {k: getattr(cfg, k) for k in fields} | {"inputs": inputs}  # fmt: skip
 
 
