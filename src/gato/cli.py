@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -28,13 +29,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# What bad input raises (a wrong path, a value out of range): from the console these print one line
+USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand. From the console (``argv`` None) a :data:`USER_ERRORS` exception prints
+    ``gato CMD: error: ...`` and exits 2 (``GATO_TRACEBACK=1`` shows the traceback instead); called with an
+    ``argv`` list (tests, scripts) every exception propagates."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
-    return int(args._run(args) or 0)
+    if argv is not None or os.environ.get("GATO_TRACEBACK"):
+        return int(args._run(args) or 0)
+    try:
+        return int(args._run(args) or 0)
+    except USER_ERRORS as e:
+        print(f"gato {args.command}: error: {e}", file=sys.stderr)
+        print("(GATO_TRACEBACK=1 shows where it was raised)", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -2,7 +2,9 @@
 
 import json
 
-from gato.demo.pipeline import DemoConfig, run_demo
+import pytest
+
+from gato.demo.pipeline import DemoConfig, run_demo, validate
 from gato.train.checkpoint import latest_checkpoint
 
 
@@ -29,3 +31,29 @@ def test_short_demo_end_to_end(tmp_path):
     assert "## Per domain" in text and "control" in text
     assert "| task | episodes | mean length |" in text  # the per-task table `gato eval-merge --markdown` prints
     assert (out / "training_loss.png").stat().st_size > 0 and "![training loss](training_loss.png)" in text
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"preset": "nosuch"}, "--preset 'nosuch': unknown"),
+        ({"text_sources": "shakespeare,bogus"}, r"--text-sources: unknown \['bogus'\]"),
+        ({"eval_episodes": -1}, "--eval-episodes -1: must be >= 0"),
+        ({"tasks": ("control/NoSuch-v0",)}, "matches no task"),
+        ({"minutes": 0}, "--minutes 0: must be > 0"),
+    ],
+)
+def test_bad_demo_settings_fail_before_collection(change, message, tmp_path):
+    with pytest.raises(ValueError, match=message):
+        run_demo(DemoConfig(out=str(tmp_path / "demo"), **change))
+    assert not (tmp_path / "demo").exists()  # nothing was started
+
+
+def test_fresh_deletes_only_a_demo_directory(tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "report.md").write_text("old report")
+    validate(DemoConfig(out=str(tmp_path), fresh=True))  # a demo's own entries: may be deleted
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match=r"--fresh would delete .* holds more than a demo \(notes.txt\)"):
+        validate(DemoConfig(out=str(tmp_path), fresh=True))
+    assert (tmp_path / "notes.txt").read_text() == "mine"

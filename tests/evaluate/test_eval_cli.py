@@ -53,6 +53,39 @@ def test_gato_eval_rejects_parallel_actions_without_zero_action_training(toy_pro
         main(args)
 
 
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--episodes", "0"], "--episodes 0: must be >= 1"),
+        (["--envs-per-worker", "0"], "--envs-per-worker 0: must be >= 1"),
+        (["--timeout-s", "-1"], "--timeout-s -1.0: must be > 0 seconds"),
+        (["--max-context", "0"], "--max-context 0: must be >= 2 tokens"),
+        (["--reference-episodes", "-1"], "--reference-episodes -1: must be >= 1"),
+        (["--video-episodes", "-1"], "--video-episodes -1: must be >= 0"),
+    ],
+)
+def test_bad_eval_settings_are_refused_before_any_work(flags, message, tmp_path):
+    args = ["eval", "--checkpoint", str(tmp_path / "nothing"), "--tasks", "toy/Match-v0", "--out", str(tmp_path)]
+    with pytest.raises(ValueError, match=message):  # before the (missing) checkpoint is even looked at
+        main([*args, *flags])
+
+
+def test_eval_data_must_be_the_directory_of_task_dirs(toy_provider, checkpoint, tmp_path, capsys):
+    from gato.data.collect import collect_task
+
+    data = tmp_path / "data"
+    collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)
+    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "1",
+            "--max-context", "64", "--reference-episodes", "1", "--out", str(tmp_path / "o")]  # fmt: skip
+    with pytest.raises(ValueError, match="is one task's directory .* pass its parent"):
+        main([*args, "--data", str(data / "toy__Match-v0")])
+    with pytest.raises(FileNotFoundError, match="--data .*nope: no such directory"):
+        main([*args, "--data", str(tmp_path / "nope")])
+    capsys.readouterr()
+    assert main([*args, "--data", str(data), "--tasks", "toy/Match-v0", "toy/Hang-v0", "--timeout-s", "1"]) == 0
+    assert "has no task dir for 1 task(s) (toy/Hang-v0): they run unprompted" in capsys.readouterr().out
+
+
 def test_missing_checkpoint_is_reported(tmp_path):
     with pytest.raises(FileNotFoundError, match="no model.safetensors"):
         main(["eval", "--checkpoint", str(tmp_path), "--tasks", "control/CartPole-v1", "--out", str(tmp_path / "o")])
@@ -75,7 +108,7 @@ def test_max_steps_caps_episodes_and_measures_references_under_the_cap(toy_provi
     assert main([*common, "--out", str(tmp_path / "loose"), "--max-steps", "100"]) == 0
     loose = json.loads((tmp_path / "loose" / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
     assert loose["max_steps"] == 6 and loose["returns_source"] == {"random": "card", "expert": "card"}
-    with pytest.raises(SystemExit, match="--max-steps must be >= 1"):
+    with pytest.raises(ValueError, match="--max-steps 0: must be >= 1 env step"):
         main([*common, "--out", str(tmp_path / "bad"), "--max-steps", "0"])
 
 

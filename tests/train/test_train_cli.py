@@ -66,3 +66,23 @@ def test_bad_domain_weights_name_the_item(item):
 def test_a_domain_weighted_twice_is_rejected():
     with pytest.raises(ValueError, match="given twice"):
         TrainConfig(out="o", preset="debug", data=("d",), domain_weights=("a=1", "a=2")).resolved()
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("batch_size", 0, "batch_size must be positive, got 0"),  # not silently the preset's 4
+        ("seq_len", 0, "seq_len must be positive, got 0"),
+        ("decay_steps", 0, "decay_steps must be positive, got 0"),
+        ("warmup_steps", -1, "warmup_steps must be >= 0"),
+        ("min_lr_ratio", 2.0, r"min_lr_ratio must be in \[0, 1\]"),
+        ("keep_last", -1, "keep_last must be >= 0"),
+        ("grad_clip", -1.0, "grad_clip must be >= 0"),
+        ("weight_decay", -0.1, "weight_decay must be >= 0"),
+        ("beta2", 1.0, r"beta2 must be in \[0, 1\)"),
+        ("num_threads", -1, "num_threads must be >= 0"),
+    ],
+)
+def test_bad_training_numbers_are_refused(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(out="o", preset="debug", data=("d",), **{field: value}).resolved()

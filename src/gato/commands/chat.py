@@ -33,6 +33,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.temperature < 0:
         raise SystemExit(f"gato chat: --temperature must be >= 0, got {args.temperature}")
+    if args.max_context is not None and args.max_context < 2:
+        raise SystemExit(f"gato chat: --max-context must be >= 2 tokens (omit it for the training seq_len), got "
+                         f"{args.max_context}")  # fmt: skip
     preamble = Path(args.prompt_file).read_text() if args.prompt_file else DEFAULT_PREAMBLE
     gen = load_generator(args.checkpoint, tokenizer=args.tokenizer, device=args.device, max_context=args.max_context)
     if not 1 <= args.max_tokens < gen.max_context:

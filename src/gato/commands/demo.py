@@ -23,8 +23,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from gato.demo.pipeline import DEFAULT_TASKS, DemoConfig, run_demo
 
-    if args.minutes <= 0:
-        raise SystemExit(f"--minutes must be positive, got {args.minutes}")
     cfg = DemoConfig(
         out=args.out, minutes=args.minutes, preset=args.preset, tasks=tuple(args.tasks or DEFAULT_TASKS),
         episodes=args.episodes, eval_episodes=args.eval_episodes, seed=args.seed, fresh=args.fresh,

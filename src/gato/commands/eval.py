@@ -51,10 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from gato.evaluate.suite import SuiteConfig, run_suite
 
-    if args.episodes < 1 or args.batch < 1:
-        raise SystemExit(f"--episodes ({args.episodes}) and --batch ({args.batch}) must be >= 1")
-    if args.max_steps is not None and args.max_steps < 1:
-        raise SystemExit(f"--max-steps must be >= 1 env step, got {args.max_steps}")
     cfg = SuiteConfig(
         checkpoint=args.checkpoint, tasks=args.tasks, episodes=args.episodes, out=args.out, batch=args.batch,
         seed=args.seed, data=args.data, temperature=args.temperature, parallel_actions=args.parallel_actions,

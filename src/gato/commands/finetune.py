@@ -76,8 +76,10 @@ def run(args: argparse.Namespace) -> int:
         if args.finetune_action == "plot":
             return _plot(args)
         if args.finetune_action == "heldout-dirs":
-            from gato.finetune.protocol import DEFAULT_HELDOUT, heldout_pretraining_dirs
+            from gato.finetune.protocol import DEFAULT_HELDOUT, heldout_pretraining_dirs, unmatched_heldout
 
+            if args.heldout:  # a typo would silently leave the task in pretraining
+                unmatched_heldout(args.heldout_data, args.heldout)
             for d in heldout_pretraining_dirs(args.heldout_data, args.heldout or DEFAULT_HELDOUT):
                 print(d)
             return 0

@@ -82,7 +82,39 @@ def _metrics(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
 
 
+DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
+"""What a demo directory holds: ``--fresh`` deletes a directory only when it holds nothing else."""
+
+
+def validate(cfg: DemoConfig) -> None:
+    """Every setting checked before the first stage, so that a typo fails in seconds, not after collection."""
+    from gato.data.registry import resolve_patterns
+    from gato.train.config import PRESET_DEFAULTS
+    from gato.vl.corpus import SOURCES
+
+    if cfg.minutes <= 0:
+        raise ValueError(f"--minutes {cfg.minutes}: must be > 0")
+    if cfg.preset not in PRESET_DEFAULTS:
+        raise ValueError(f"--preset {cfg.preset!r}: unknown; valid presets: {', '.join(PRESET_DEFAULTS)}")
+    for key in ("episodes", "eval_episodes"):
+        if getattr(cfg, key) < 0:
+            raise ValueError(f"--{key.replace('_', '-')} {getattr(cfg, key)}: must be >= 0 (0: scaled to the budget)")
+    bad = [s for s in cfg.text_sources.split(",") if s not in SOURCES]
+    if bad:
+        raise ValueError(f"--text-sources: unknown {bad}; available: {','.join(SOURCES)}")
+    resolve_patterns(list(cfg.tasks))  # names a pattern that matches no task
+    out = Path(cfg.out)
+    if cfg.fresh and out.exists():
+        other = sorted(p.name for p in out.iterdir() if p.name not in DEMO_ENTRIES) if out.is_dir() else [out.name]
+        if other:
+            raise ValueError(
+                f"--fresh would delete {out}, which holds more than a demo ({', '.join(other[:5])}): "
+                "remove it yourself or choose another --out"
+            )
+
+
 def run_demo(cfg: DemoConfig) -> Path:
+    validate(cfg)
     out = Path(cfg.out)
     if cfg.fresh and out.exists():
         shutil.rmtree(out)

@@ -58,6 +58,37 @@ class SuiteConfig:
     precision: str = "bf16"
     extra: dict = field(default_factory=dict)
 
+    def validate(self) -> None:
+        """Reject bad settings up front, naming the ``gato eval`` flag and the allowed range."""
+        from gato.data.store import CARD
+
+        checks = [
+            ("--episodes", self.episodes, self.episodes >= 1, ">= 1"),
+            ("--batch", self.batch, self.batch >= 1, ">= 1"),
+            ("--envs-per-worker", self.envs_per_worker, self.envs_per_worker >= 1, ">= 1"),
+            ("--video-episodes", self.video_episodes, self.video_episodes >= 0, ">= 0"),
+            ("--reference-episodes", self.reference_episodes, self.reference_episodes >= 1, ">= 1"),
+            ("--temperature", self.temperature, self.temperature >= 0, ">= 0 (0: greedy)"),
+            ("--timeout-s", self.timeout_s, self.timeout_s is None or self.timeout_s > 0, "> 0 seconds"),
+            ("--max-context", self.max_context, self.max_context is None or self.max_context >= 2, ">= 2 tokens"),
+            ("--prompt-tokens", self.prompt_tokens, self.prompt_tokens is None or self.prompt_tokens >= 0, ">= 0"),
+            ("--max-steps", self.max_steps, self.max_steps is None or self.max_steps >= 1, ">= 1 env step"),
+            ("--prompt-from", self.prompt_from, self.prompt_from in ("start", "end"), "'start' or 'end'"),
+            ("--precision", self.precision, self.precision in ("bf16", "fp32"), "'bf16' or 'fp32'"),
+        ]  # fmt: skip
+        for flag, value, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"{flag} {value!r}: must be {allowed}")
+        if self.data is not None:
+            d = Path(self.data)
+            if not d.is_dir():
+                raise FileNotFoundError(f"--data {self.data}: no such directory (pass the directory of task dirs)")
+            if (d / CARD).is_file():
+                raise ValueError(
+                    f"--data {self.data} is one task's directory (it holds {CARD}): pass its parent, the "
+                    "directory of task dirs that `gato collect --out` wrote"
+                )
+
 
 def resolve_checkpoint(path: str) -> Path:
     """A directory with ``model.safetensors``, or a training run directory (its latest checkpoint)."""
@@ -184,8 +215,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     from gato.evaluate.report import task_summary, write_report
     from gato.model import GatoModel
 
-    if cfg.max_steps is not None and cfg.max_steps < 1:
-        raise ValueError(f"max_steps={cfg.max_steps}: an episode cap must be >= 1 env step (None: no cap)")
+    cfg.validate()
     if cfg.video:
         from gato.evaluate.video import require_video
 
@@ -207,6 +237,11 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         return write_report(cfg.out, {}, config=config, seed=cfg.seed, vl=vl)
     task_ids = resolve_patterns(control_patterns)
     prepared = {tid: prepare_task(cfg, tid, text_tokenizer, max_context) for tid in task_ids}
+    no_data = [tid for tid, (_, m) in prepared.items() if cfg.data is not None and m["card"] is None]
+    if no_data:
+        shown = ", ".join(no_data[:5]) + (", ..." if len(no_data) > 5 else "")
+        log(f"--data {cfg.data} has no task dir for {len(no_data)} task(s) ({shown}): they run unprompted, with "
+            "measured reference returns")  # fmt: skip
     parallel = [tid for tid, (et, _) in prepared.items() if et.parallel_actions]
     if parallel and not model.config.zero_action_inputs:
         raise ValueError(

@@ -70,6 +70,18 @@ def heldout_pretraining_dirs(data_dirs, heldout_tasks=DEFAULT_HELDOUT) -> list[P
     return keep
 
 
+def unmatched_heldout(data_dirs, heldout_tasks) -> None:
+    """Raise naming every held-out id or pattern that matches no task dir of ``data_dirs``."""
+    heldout = _check_names(heldout_tasks)
+    tasks = [task_of(d) for d in find_task_dirs(data_dirs)]
+    missing = [h for h in heldout if not any(_matches(t, [h]) for t in tasks)]
+    if missing:
+        raise ValueError(
+            f"--heldout {' '.join(missing)}: matches no task dir in {list(map(str, data_dirs))} "
+            f"({len(tasks)} task dirs there); check the spelling"
+        )
+
+
 def checkpoint_tasks(checkpoint) -> list[str] | None:
     """Task ids a training checkpoint's sampler drew from, or None when the checkpoint does not say.
 

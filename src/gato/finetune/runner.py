@@ -71,6 +71,8 @@ class FinetuneConfig:
                 raise ValueError(f"FinetuneConfig.{key} must be >= 1, got {v}")
         if self.lr is not None and self.lr <= 0:
             raise ValueError(f"FinetuneConfig.lr must be positive, got {self.lr}")
+        if self.num_threads < 0:
+            raise ValueError(f"FinetuneConfig.num_threads must be >= 0 (0: PyTorch's default), got {self.num_threads}")
 
 
 def scratch_lr(preset: str) -> float:

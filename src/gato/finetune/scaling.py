@@ -60,6 +60,11 @@ def plan(cfg: ScalingConfig) -> dict[str, dict]:
         raise ValueError(
             f"tokens={cfg.tokens}, eval_points={cfg.eval_points}, eval_episodes={cfg.eval_episodes} must be >= 1"
         )
+    for key in ("batch_size", "seq_len"):  # None: the preset's; 0 is not "default" but a mistake
+        if getattr(cfg, key) is not None and getattr(cfg, key) < 1:
+            raise ValueError(f"--{key.replace('_', '-')} {getattr(cfg, key)}: must be >= 1 (omit it for the preset's)")
+    if cfg.eval_batch < 1 or cfg.num_threads < 0:
+        raise ValueError(f"--eval-batch {cfg.eval_batch} must be >= 1 and --num-threads {cfg.num_threads} >= 0")
     out = {}
     for p in cfg.presets:
         b = cfg.batch_size or PRESET_DEFAULTS[p]["batch_size"]

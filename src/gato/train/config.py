@@ -79,6 +79,7 @@ class TrainConfig:
         """Fill preset-dependent defaults and validate. ``preset`` must be known by now."""
         if self.preset not in PRESET_DEFAULTS:
             raise ValueError(f"unknown preset {self.preset!r}; valid presets: {', '.join(PRESET_DEFAULTS)}")
+        self.validate()  # the given values first: a 0 would otherwise be replaced by the preset's default
         d = PRESET_DEFAULTS[self.preset]
         cfg = replace(
             self,
@@ -110,6 +111,18 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.seq_len must be >= 2, got {self.seq_len}")
         if self.lr is not None and self.lr <= 0:
             raise ValueError(f"TrainConfig.lr must be positive, got {self.lr}")
+        if self.warmup_steps is not None and self.warmup_steps < 0:
+            raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
+        if self.decay_steps is not None and self.decay_steps <= 0:
+            raise ValueError(f"TrainConfig.decay_steps must be positive, got {self.decay_steps}")
+        if not 0 <= self.min_lr_ratio <= 1:
+            raise ValueError(f"TrainConfig.min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
+        for key in ("keep_last", "grad_clip", "weight_decay", "eps"):
+            if not getattr(self, key) >= 0:
+                raise ValueError(f"TrainConfig.{key} must be >= 0, got {getattr(self, key)}")
+        for key in ("beta1", "beta2"):
+            if not 0 <= getattr(self, key) < 1:
+                raise ValueError(f"TrainConfig.{key} must be in [0, 1), got {getattr(self, key)}")
         if self.precision not in ("bf16", "fp32"):
             raise ValueError(f"TrainConfig.precision must be 'bf16' or 'fp32', got {self.precision!r}")
         if self.device not in ("auto", "cpu", "cuda"):

@@ -92,6 +92,7 @@ def train(cfg: TrainConfig, sampler=None) -> list[dict]:
     """Train until ``cfg.steps``; returns ``[{'step', 'loss'}, ...]`` for the steps run in this call (global
     loss per step). ``sampler``: an object with the MixtureSampler interface for this rank (default: built
     from ``cfg.data``)."""
+    cfg.validate()  # before anything is set up (torch threads among it)
     info = init_distributed(cfg.device)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
