@@ -142,6 +142,21 @@ def test_import_jat_continuous(tmp_path):
     with pytest.raises(ValueError, match="rewards"):
         pq.write_table(pa.table({"text": ["hello"]}), tmp_path / "t.parquet")
         import_jat(tmp_path / "t.parquet", tmp_path / "out2")
+    # bounds that do not contain the data would clip it when tokenized: refused
+    with pytest.raises(ValueError, match=r"outside --action-low 0.9 / --action-high 1"):
+        import_jat(path, tmp_path / "out3", task_id="metaworld/jat-a", action_low=0.9, action_high=1.0)
+    with pytest.raises(ValueError, match="--action-low 1.0 must be below --action-high -1.0"):
+        import_jat(path, tmp_path / "out4", task_id="metaworld/jat-b", action_low=1.0, action_high=-1.0)
+
+
+def test_import_jat_refuses_a_discrete_space_smaller_than_its_actions(tmp_path):
+    rows = [{"discrete_observations": [[0, 1]] * 3, "discrete_actions": [0, 3, 1], "rewards": [0.0, 0.0, 1.0]}]
+    path = tmp_path / "babyai-x" / "train-00000-of-00001.parquet"
+    path.parent.mkdir()
+    pq.write_table(pa.Table.from_pylist(rows), path)
+    with pytest.raises(ValueError, match="--num-actions 2: the data holds action 3, so it must be >= 4"):
+        import_jat(path, tmp_path / "out", num_actions=2)
+    assert space_from_json(import_jat(path, tmp_path / "ok")["action_space"]).n == 4
 
 
 def test_import_cli(tmp_path, capsys):

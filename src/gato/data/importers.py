@@ -206,8 +206,14 @@ def _infer_spaces(eps, num_actions, action_low, action_high) -> tuple[gym.Space,
             hi = np.max(np.stack([o[k].max(axis=0) for o, _, _ in eps]), axis=0)
             sub[k] = gym.spaces.Box(0, np.maximum(hi, 1).astype(np.int64), obs0[k].shape[1:], np.int64)
     if "discrete" in act0:
-        n = num_actions or int(max(a["discrete"].max() for _, a, _ in eps)) + 1
-        act = gym.spaces.Discrete(n)
+        seen = (int(min(a["discrete"].min() for _, a, _ in eps)), int(max(a["discrete"].max() for _, a, _ in eps)))
+        if seen[0] < 0:
+            raise ValueError(f"JAT discrete actions must be >= 0, found {seen[0]}")
+        if num_actions is not None and not num_actions > seen[1]:
+            raise ValueError(
+                f"--num-actions {num_actions}: the data holds action {seen[1]}, so it must be >= {seen[1] + 1}"
+            )
+        act = gym.spaces.Discrete(num_actions or seen[1] + 1)
     else:
         allv = np.concatenate([a["continuous"] for _, a, _ in eps])
         if action_low is None and action_high is None:
@@ -219,12 +225,16 @@ def _infer_spaces(eps, num_actions, action_low, action_high) -> tuple[gym.Space,
                     "JAT continuous actions leave [-1, 1]; using per-dimension min/max as bounds", stacklevel=3
                 )
         shape = act0["continuous"].shape[1:]
-        act = gym.spaces.Box(
-            np.broadcast_to(np.float32(action_low), shape).astype(np.float32),
-            np.broadcast_to(np.float32(action_high), shape).astype(np.float32),
-            shape,
-            np.float32,
-        )
+        low = np.broadcast_to(np.float32(action_low if action_low is not None else allv.min(axis=0)), shape)
+        high = np.broadcast_to(np.float32(action_high if action_high is not None else allv.max(axis=0)), shape)
+        if not np.all(low < high):
+            raise ValueError(f"--action-low {action_low} must be below --action-high {action_high} in every dimension")
+        if (allv < low - 1e-6).any() or (allv > high + 1e-6).any():
+            raise ValueError(
+                f"actions in the data span [{allv.min():.4g}, {allv.max():.4g}], outside --action-low {action_low} / "
+                f"--action-high {action_high}: the bounds must contain every action (they set the tokenizer's range)"
+            )
+        act = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), shape, np.float32)
     return gym.spaces.Dict(sub), act
 
 

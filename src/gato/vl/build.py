@@ -38,13 +38,23 @@ def run(args: argparse.Namespace) -> int:
     bad = [s for s in parts if s not in PARTS]
     if bad:
         raise ValueError(f"unknown --parts {bad}; choose from {list(PARTS)}")
+    from gato.vl.corpus import SOURCES
+
+    sources = [s.strip() for s in args.text_sources.split(",") if s.strip()]
+    unknown = [s for s in sources if s not in SOURCES]
+    if unknown or not sources:
+        raise ValueError(f"--text-sources: unknown {unknown or 'empty list'}; available: {','.join(SOURCES)}")
+    if args.n_train < 1 or args.n_heldout < 1:
+        raise ValueError(f"--n-train {args.n_train} and --n-heldout {args.n_heldout} must be >= 1")
+    if args.vocab_size < 2:
+        raise ValueError(f"--vocab-size must be >= 2, got {args.vocab_size}")
     out = Path(args.out)
     summary: dict = {}
     if "text" in parts:
         from gato.vl.corpus import build_text_corpus
 
         t0 = time.perf_counter()
-        dirs = build_text_corpus(out, args.text_sources.split(","), cache_dir=args.cache_dir, seed=args.seed)
+        dirs = build_text_corpus(out, sources, cache_dir=args.cache_dir, seed=args.seed)
         summary["text"] = {"dirs": {k: str(v) for k, v in dirs.items()}, "s": round(time.perf_counter() - t0, 2)}
     if "scenes" in parts:
         from gato.vl.scenes import build_synthetic_vl
@@ -63,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         from gato.vl.corpus import TASK_IDS, train_text_tokenizer
         from gato.vl.sequences import image_text_texts
 
-        text_dirs = [out / task_dir_name(TASK_IDS[s]) for s in args.text_sources.split(",")]
+        text_dirs = [out / task_dir_name(TASK_IDS[s]) for s in sources]
         text_dirs = [d for d in text_dirs if d.is_dir()]
         extra = []
         for task in ("vision/captions-synthetic", "vision/vqa-synthetic", "vision/babyai-frames"):
