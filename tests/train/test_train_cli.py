@@ -86,3 +86,14 @@ def test_a_domain_weighted_twice_is_rejected():
 def test_bad_training_numbers_are_refused(field, value, message):
     with pytest.raises(ValueError, match=message):
         TrainConfig(out="o", preset="debug", data=("d",), **{field: value}).resolved()
+
+
+def test_a_preset_that_contradicts_init_from_is_refused(tmp_path, capsys):
+    from gato.cli import main
+    from gato.model import GatoModel, get_preset
+
+    GatoModel(get_preset("debug")).save_pretrained(tmp_path / "ck")
+    args = ["train", "--init-from", str(tmp_path / "ck"), "--data", str(tmp_path), "--out", str(tmp_path / "r")]
+    assert main([*args, "--preset", "tiny"]) == 2
+    assert "--preset tiny conflicts with --init-from" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -25,7 +25,18 @@ def run(args: argparse.Namespace) -> int:
     from gato.train.loop import train
 
     try:
-        history = train(from_args(args))
+        cfg = from_args(args)
+        if cfg.init_from and cfg.preset:
+            from gato.model import GatoConfig
+
+            name = GatoConfig.load(cfg.init_from).name
+            if name != cfg.preset:
+                raise ValueError(
+                    f"--preset {cfg.preset} conflicts with --init-from {cfg.init_from}, a {name!r} model: the model's "
+                    "shape comes from the checkpoint, so drop --preset (its batch, lr and schedule defaults belong "
+                    "to another model)"
+                )
+        history = train(cfg)
     except ValueError as e:
         print(f"gato train: error: {e}", file=sys.stderr)
         return 2
