@@ -104,7 +104,8 @@ class BatchedPolicy:
         for k, t in self.tasks.items():
             if len(t.prompt) >= max_context:
                 raise ValueError(
-                    f"task {k!r}: prompt of {len(t.prompt)} tokens leaves no room in max_context={max_context}"
+                    f"task {k!r}: prompt of {len(t.prompt)} tokens leaves no room in max_context={max_context} "
+                    "(lower --prompt-tokens or raise --max-context)"
                 )
         self.batch_size, self.temperature, self.parallel = batch_size, float(temperature), bool(parallel_actions)
         self.max_context, self.overflow_keep, self.seed = int(max_context), float(overflow_keep), int(seed)
