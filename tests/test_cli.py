@@ -47,6 +47,9 @@ def test_heldout_dirs_refuses_a_heldout_pattern_that_matches_nothing(tmp_path, c
         (tmp_path / tid.replace("/", "__")).mkdir()
         (tmp_path / tid.replace("/", "__") / CARD).write_text(json.dumps({"task": tid}))
     assert main(["finetune", "heldout-dirs", "--data", str(tmp_path), "--heldout", "metaworld/reahc-v3"]) == 2
-    assert "--heldout metaworld/reahc-v3: matches no task dir" in capsys.readouterr().err
+    assert "--heldout metaworld/reahc-v3: matches no registered task" in capsys.readouterr().err
+    # a real task that the data does not hold: nothing to remove, not an error
+    assert main(["finetune", "heldout-dirs", "--data", str(tmp_path), "--heldout", "atari/Breakout"]) == 0
+    assert len(capsys.readouterr().out.split()) == 2
     assert main(["finetune", "heldout-dirs", "--data", str(tmp_path), "--heldout", "metaworld/reach-*"]) == 0
     assert capsys.readouterr().out.split() == [str(tmp_path / "control__CartPole-v1")]

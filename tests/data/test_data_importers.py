@@ -143,10 +143,15 @@ def test_import_jat_continuous(tmp_path):
         pq.write_table(pa.table({"text": ["hello"]}), tmp_path / "t.parquet")
         import_jat(tmp_path / "t.parquet", tmp_path / "out2")
     # bounds that do not contain the data would clip it when tokenized: refused
-    with pytest.raises(ValueError, match=r"outside --action-low 0.9 / --action-high 1"):
+    with pytest.raises(ValueError, match=r"outside the bounds set by --action-low 0.9 --action-high 1"):
         import_jat(path, tmp_path / "out3", task_id="metaworld/jat-a", action_low=0.9, action_high=1.0)
-    with pytest.raises(ValueError, match="--action-low 1.0 must be below --action-high -1.0"):
+    with pytest.raises(ValueError, match="--action-low 1.0 --action-high -1.0: the low bound must be below"):
         import_jat(path, tmp_path / "out4", task_id="metaworld/jat-b", action_low=1.0, action_high=-1.0)
+    # one side given: the other is [-1, 1]'s, since the data fits in it
+    act = space_from_json(
+        import_jat(path, tmp_path / "out5", task_id="metaworld/jat-c", action_high=1.0)["action_space"]
+    )
+    assert act.low.min() == -1 and act.high.max() == 1
 
 
 def test_import_jat_refuses_a_discrete_space_smaller_than_its_actions(tmp_path):

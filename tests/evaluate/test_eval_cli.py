@@ -196,3 +196,20 @@ def test_a_journal_cut_in_its_first_line_or_of_other_data_is_handled(
     card.write_text(json.dumps(c | {"expert_return": c["expert_return"] + 1}))  # data changed under the same path
     with pytest.raises(ValueError, match=r"different evaluation \(inputs: "):
         main(args)
+
+
+def test_a_journal_of_the_older_key_still_resumes(toy_provider, checkpoint, tmp_path, capsys, monkeypatch):
+    """Journals written before the key held per-task inputs and an absolute checkpoint path resume."""
+    out = tmp_path / "o"
+    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--batch", "2",
+            "--reference-episodes", "1", "--max-context", "64", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    header = json.loads(lines[0])
+    del header["key"]["inputs"]
+    header["key"]["checkpoint"] = checkpoint.name  # relative to the directory the old run started in
+    (out / "episodes.jsonl").write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    monkeypatch.chdir(checkpoint.parent)
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "2 of 2 episodes done" in capsys.readouterr().out

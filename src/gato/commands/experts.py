@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     if args.experts_command == "train":
         if args.threads is not None and args.threads < 1:
             raise SystemExit(f"--threads {args.threads}: must be >= 1 (omit it for torch's choice)")
-        if args.eval_episodes < 1 or args.budget_minutes <= 0:
+        if args.eval_episodes < 1 or (args.budget_minutes is not None and args.budget_minutes <= 0):
             raise SystemExit(
                 f"--eval-episodes {args.eval_episodes} must be >= 1 and --budget-minutes {args.budget_minutes} > 0"
             )

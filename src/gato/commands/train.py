@@ -28,9 +28,10 @@ def run(args: argparse.Namespace) -> int:
         cfg = from_args(args)
         if cfg.init_from and cfg.preset:
             from gato.model import GatoConfig
+            from gato.train.config import PRESET_DEFAULTS
 
             name = GatoConfig.load(cfg.init_from).name
-            if name != cfg.preset:
+            if name in PRESET_DEFAULTS and name != cfg.preset:  # a custom model needs --preset for its defaults
                 raise ValueError(
                     f"--preset {cfg.preset} conflicts with --init-from {cfg.init_from}, a {name!r} model: the model's "
                     "shape comes from the checkpoint, so drop --preset (its batch, lr and schedule defaults belong "

@@ -216,23 +216,25 @@ def _infer_spaces(eps, num_actions, action_low, action_high) -> tuple[gym.Space,
         act = gym.spaces.Discrete(num_actions or seen[1] + 1)
     else:
         allv = np.concatenate([a["continuous"] for _, a, _ in eps])
-        if action_low is None and action_high is None:
-            if allv.min() >= -1 and allv.max() <= 1:
-                action_low, action_high = -1.0, 1.0
-            else:
-                action_low, action_high = allv.min(axis=0), np.maximum(allv.max(axis=0), allv.min(axis=0) + 1e-6)
+        given = {"--action-low": action_low, "--action-high": action_high}
+        given = " ".join(f"{k} {v}" for k, v in given.items() if v is not None)
+        if allv.min() >= -1 and allv.max() <= 1:  # a side not given: [-1, 1] when the data fits
+            auto_low, auto_high = np.float32(-1.0), np.float32(1.0)
+        else:
+            auto_low, auto_high = allv.min(axis=0), np.maximum(allv.max(axis=0), allv.min(axis=0) + 1e-6)
+            if action_low is None or action_high is None:
                 warnings.warn(
                     "JAT continuous actions leave [-1, 1]; using per-dimension min/max as bounds", stacklevel=3
                 )
         shape = act0["continuous"].shape[1:]
-        low = np.broadcast_to(np.float32(action_low if action_low is not None else allv.min(axis=0)), shape)
-        high = np.broadcast_to(np.float32(action_high if action_high is not None else allv.max(axis=0)), shape)
+        low = np.broadcast_to(np.float32(auto_low if action_low is None else action_low), shape)
+        high = np.broadcast_to(np.float32(auto_high if action_high is None else action_high), shape)
         if not np.all(low < high):
-            raise ValueError(f"--action-low {action_low} must be below --action-high {action_high} in every dimension")
+            raise ValueError(f"{given}: the low bound must be below the high bound in every dimension")
         if (allv < low - 1e-6).any() or (allv > high + 1e-6).any():
             raise ValueError(
-                f"actions in the data span [{allv.min():.4g}, {allv.max():.4g}], outside --action-low {action_low} / "
-                f"--action-high {action_high}: the bounds must contain every action (they set the tokenizer's range)"
+                f"actions in the data span [{allv.min():.4g}, {allv.max():.4g}], outside the bounds set by {given}: "
+                "the bounds must contain every action (they set the tokenizer's range)"
             )
         act = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), shape, np.float32)
     return gym.spaces.Dict(sub), act

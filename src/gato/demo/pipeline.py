@@ -99,7 +99,7 @@ def validate(cfg: DemoConfig) -> None:
     for key in ("episodes", "eval_episodes"):
         if getattr(cfg, key) < 0:
             raise ValueError(f"--{key.replace('_', '-')} {getattr(cfg, key)}: must be >= 0 (0: scaled to the budget)")
-    bad = [s for s in cfg.text_sources.split(",") if s not in SOURCES]
+    bad = [s for s in (x.strip() for x in cfg.text_sources.split(",")) if s and s not in SOURCES]
     if bad:
         raise ValueError(f"--text-sources: unknown {bad}; available: {','.join(SOURCES)}")
     resolve_patterns(list(cfg.tasks))  # names a pattern that matches no task

@@ -40,6 +40,22 @@ def weights_stamp(checkpoint: Path) -> dict:
     return {"bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
 
 
+def _dump(v) -> str:
+    """Canonical text of a key field: dict order does not matter and a NaN equals itself."""
+    return json.dumps(v, sort_keys=True)
+
+
+def _comparable(old: dict, new: dict) -> tuple[dict, dict]:
+    """A journal's key and this run's, made comparable across key versions: journals written before the key
+    held ``inputs`` (prompt digests, card returns) or an absolute checkpoint path still resume."""
+    old, new = dict(old), dict(new)
+    if "inputs" not in old:
+        new.pop("inputs", None)
+    if "checkpoint" in old:
+        old["checkpoint"] = str(Path(old["checkpoint"]).resolve())
+    return old, new
+
+
 class Journal:
     """Append-only record of a run's finished episodes and reference returns (see the module docstring)."""
 
@@ -78,10 +94,10 @@ class Journal:
         if header.get("journal") != FORMAT or "key" not in header:
             msg = f"{self.path} is not a gato eval journal (format {FORMAT}): delete it or use another --out"
             raise ValueError(msg)
-        old = header["key"]
-        if old != self.key:
-            diff = sorted(k for k in set(old) | set(self.key) if old.get(k) != self.key.get(k))
-            shown = "; ".join(f"{k}: {old.get(k)!r} there, {self.key.get(k)!r} now" for k in diff)
+        old, new = _comparable(header["key"], self.key)
+        diff = sorted(k for k in set(old) | set(new) if _dump(old.get(k)) != _dump(new.get(k)))
+        if diff:
+            shown = "; ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff)
             raise ValueError(
                 f"{self.path} holds episodes of a different evaluation ({shown[:600]}); use another --out, or "
                 "delete the journal to start over"

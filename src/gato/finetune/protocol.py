@@ -71,14 +71,18 @@ def heldout_pretraining_dirs(data_dirs, heldout_tasks=DEFAULT_HELDOUT) -> list[P
 
 
 def unmatched_heldout(data_dirs, heldout_tasks) -> None:
-    """Raise naming every held-out id or pattern that matches no task dir of ``data_dirs``."""
+    """Raise naming every held-out id or pattern that matches neither a registered task nor a task dir of
+    ``data_dirs`` (a typo, which would leave the task in pretraining). Holding out a real task that the data
+    does not hold is fine: there is nothing to remove."""
+    from gato.data.registry import all_tasks
+
     heldout = _check_names(heldout_tasks)
-    tasks = [task_of(d) for d in find_task_dirs(data_dirs)]
-    missing = [h for h in heldout if not any(_matches(t, [h]) for t in tasks)]
+    known = set(all_tasks()) | {task_of(d) for d in find_task_dirs(data_dirs)}
+    missing = [h for h in heldout if not any(_matches(t, [h]) for t in known)]
     if missing:
         raise ValueError(
-            f"--heldout {' '.join(missing)}: matches no task dir in {list(map(str, data_dirs))} "
-            f"({len(tasks)} task dirs there); check the spelling"
+            f"--heldout {' '.join(missing)}: matches no registered task and no task dir in "
+            f"{list(map(str, data_dirs))}; check the spelling"
         )
 
 
