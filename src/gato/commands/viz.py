@@ -69,7 +69,10 @@ def _attention(args) -> int:
     (task,) = load_tasks([source_task_dir(args.data, args.task)], tok)
     if not 0 <= args.sequence < len(task.sequences):
         raise ValueError(f"--sequence {args.sequence} outside [0, {len(task.sequences)}) sequences of {args.task}")
-    maps = sequence_maps(model, task.sequences[args.sequence], units=args.timesteps, first_unit=args.first)
+    try:
+        maps = sequence_maps(model, task.sequences[args.sequence], units=args.timesteps, first_unit=args.first)
+    except ValueError as e:  # name the flag rather than the function's argument
+        raise ValueError(str(e).replace("first_unit=", "--first ")) from e
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     plot_maps(maps, args.out, heads=args.heads, title=f"{args.task}: layer-0 attention per head ({ckpt.name})")
     print(f"{len(maps)} timesteps x {maps[0].maps.shape[0]} heads, {maps[0].grid[0]}x{maps[0].grid[1]} patches")
@@ -83,6 +86,10 @@ def _embeddings(args) -> int:
     if args.windows < 1 or args.window < 2:
         raise ValueError(f"--windows ({args.windows}) must be >= 1 and --window ({args.window}) >= 2")
     ckpt, model, tok = _load(args)
+    from gato.evaluate.suite import default_max_context
+
+    if args.window > (trained := default_max_context(ckpt)):
+        raise ValueError(f"--window {args.window}: must be <= {trained}, the sequence length {ckpt} was trained on")
     tasks = load_tasks(args.data, tok)
     x, ids, doms = task_embeddings(model, tasks, windows=args.windows, window=args.window, layer=args.layer,
                                    seed=args.seed)  # fmt: skip

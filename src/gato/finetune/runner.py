@@ -133,10 +133,10 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     out = Path(cfg.out)
     if (out / RESULTS_FILE).exists() or (out / "train").exists():
         raise ValueError(f"--out {out} already holds a fine-tuning run; choose another directory")
+    ckpt = resolve_checkpoint(cfg.checkpoint)  # before anything is written: a wrong path leaves no empty --out
     out.mkdir(parents=True, exist_ok=True)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
-    ckpt = resolve_checkpoint(cfg.checkpoint)
     config = GatoConfig.load(ckpt)
     verified = False
     if not cfg.allow_seen_task:
