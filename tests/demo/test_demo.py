@@ -31,6 +31,11 @@ def test_short_demo_end_to_end(tmp_path):
     assert "## Per domain" in text and "control" in text
     assert "| task | episodes | mean length |" in text  # the per-task table `gato eval-merge --markdown` prints
     assert (out / "training_loss.png").stat().st_size > 0 and "![training loss](training_loss.png)" in text
+    # the same command again: collection and training resume, and the evaluation is of the newest checkpoint
+    (latest / "model.safetensors").touch()  # as if training had gone on: the old journal's key no longer matches
+    run_demo(DemoConfig(**{**cfg.__dict__, "timings": {}}))
+    again = json.loads((out / "eval" / "eval_info.json").read_text())
+    assert again["config"]["episodes_resumed"] == 0 and set(again["tasks"]) == set(cfg.tasks)
 
 
 @pytest.mark.parametrize(

@@ -177,6 +177,9 @@ def run_demo(cfg: DemoConfig) -> Path:
     # one batched forward per step across tasks: rows of different tasks share the model call
     batch = min(32, len(cfg.tasks) * eval_episodes)
     with Stage(cfg, "evaluate"):
+        # a rerun evaluates the checkpoint it just trained: an earlier run's episode journal is of other weights
+        # (gato eval would refuse it), and this evaluation takes minutes, so there is nothing worth resuming
+        shutil.rmtree(ev, ignore_errors=True)
         _check(gato(["eval", "--checkpoint", str(run), "--tasks", *cfg.tasks, "--episodes", str(eval_episodes),
                      "--data", str(data), "--out", str(ev), "--batch", str(batch), "--envs-per-worker", "4",
                      "--seed", str(cfg.seed + 10_000)]), "evaluation")  # fmt: skip
