@@ -152,11 +152,7 @@ class _Evaluation:
             )  # fmt: skip
             for g, n in zip(groups, sizes)
         ]
-        kept: dict[tuple[str, int], EpisodeResult] = {}  # ok episodes of these tasks, one per index, in range
-        for t in tasks:
-            for r in done.get(t.task_id, []):
-                if r.status == "ok" and 0 <= r.index < episodes:
-                    kept.setdefault((t.task_id, r.index), r)
+        kept = _kept(done, [t.task_id for t in tasks], episodes)
         todo = [(t, i) for t in tasks for i in range(episodes) if (t.task_id, i) not in kept]
         self.queues = [deque((t, i) for t, i in todo if t.parallel_actions == g) for g in groups]
         self.slot_group = [g for g, n in enumerate(sizes) for _ in range(n)]
@@ -291,6 +287,17 @@ class _Evaluation:
             self.on_episode(res)
 
 
+def _kept(done: dict[str, list[EpisodeResult]], task_ids: list[str], episodes: int) -> dict[tuple, EpisodeResult]:
+    """``{(task, index): result}`` of the ``done`` episodes a resumed run keeps: ``ok``, of these tasks, index in
+    ``range(episodes)``, the first one of each index."""
+    kept: dict[tuple, EpisodeResult] = {}
+    for tid in task_ids:
+        for r in done.get(tid, []):
+            if r.status == "ok" and 0 <= r.index < episodes:
+                kept.setdefault((tid, r.index), r)
+    return kept
+
+
 def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int = 0, num_envs: int = 4,
                  timeout_s: float | None = None, backend: str = "process", pool=None,
                  max_steps: int | None = None, on_episode: Callable[[EpisodeResult], None] | None = None,
@@ -301,14 +308,10 @@ def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int =
     episode as it ends; ``done`` holds episodes already run (a resumed run's journal), returned as they are."""
     from gato.data.registry import get_task
 
-    done = done or {}
+    have = _kept(done or {}, task_ids, episodes)
     results: dict[str, list[EpisodeResult]] = {tid: [] for tid in task_ids}
-    have: set[tuple[str, int]] = set()
-    for tid in task_ids:
-        for r in done.get(tid, []):
-            if r.status == "ok" and 0 <= r.index < episodes and (tid, r.index) not in have:
-                have.add((tid, r.index))
-                results[tid].append(r)
+    for (tid, _), r in have.items():
+        results[tid].append(r)
     items = deque((tid, i) for tid in task_ids for i in range(episodes) if (tid, i) not in have)
     if not items:
         return {k: sorted(v, key=lambda r: r.index) for k, v in results.items()}
