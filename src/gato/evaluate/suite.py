@@ -171,6 +171,7 @@ def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print, on_ep
     measured for tasks capped by ``cfg.max_steps``: card returns are of uncapped episodes). ``on_episode(kind,
     result)`` sees each measured episode as it ends; ``done[kind][task]`` holds episodes a stopped run
     already measured (:class:`~gato.evaluate.journal.Journal`), which are not run again."""
+    done = done or {}
     out: dict[str, dict] = {}
     need = {"random": [], "expert": []}
     for tid, m in metas.items():
@@ -187,7 +188,7 @@ def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print, on_ep
     for kind, tids in need.items():
         if not tids:
             continue
-        kept = sum(len((done or {}).get(kind, {}).get(tid, [])) for tid in tids)
+        kept = sum(len(done.get(kind, {}).get(tid, [])) for tid in tids)
         log(
             f"measuring {kind} returns ({cfg.reference_episodes} episodes) for {len(tids)} task(s) without "
             "usable card returns" + (f" ({kept} episodes resumed from the journal)" if kept else "")
@@ -195,7 +196,7 @@ def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print, on_ep
         hook = None if on_episode is None else (lambda r, kind=kind: on_episode(kind, r))
         res = run_rollouts(tids, kind, episodes=cfg.reference_episodes, seed=cfg.seed, num_envs=cfg.batch,
                            timeout_s=cfg.timeout_s, backend=cfg.backend, max_steps=cfg.max_steps,
-                           on_episode=hook, done=(done or {}).get(kind))  # fmt: skip
+                           on_episode=hook, done=done.get(kind))  # fmt: skip
         for tid, eps in res.items():
             rets = [r.episode_return for r in eps if r.status == "ok"]
             fails = len(eps) - len(rets)
@@ -231,8 +232,14 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     max_context = cfg.max_context or default_max_context(ckpt)
     vl_patterns = [p for p in cfg.tasks if p.split("/", 1)[0] in VL_DOMAINS]
     control_patterns = [p for p in cfg.tasks if p not in vl_patterns]
+
+    def vl_metrics() -> dict:
+        return (
+            evaluate_vl_patterns(cfg, model, text_tokenizer, vl_patterns, max_context, log=log) if vl_patterns else {}
+        )
+
     if not control_patterns:
-        vl = evaluate_vl_patterns(cfg, model, text_tokenizer, vl_patterns, max_context, log=log) if vl_patterns else {}
+        vl = vl_metrics()
         config = {k: v for k, v in vars(cfg).items() if k != "extra"} | {"checkpoint_resolved": str(ckpt)}
         return write_report(cfg.out, {}, config=config, seed=cfg.seed, vl=vl)
     task_ids = resolve_patterns(control_patterns)
@@ -252,7 +259,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     journal = Journal(cfg.out, journal_key(cfg, ckpt, prepared, max_context))
     if journal.resumed:
         log(f"resuming from {journal.path}: {journal.resumed} of {len(task_ids) * cfg.episodes} episodes done")
-    vl = evaluate_vl_patterns(cfg, model, text_tokenizer, vl_patterns, max_context, log=log) if vl_patterns else {}
+    vl = vl_metrics()
     refs = journal.references  # the key holds the task ids, so journaled references cover every task
     if refs is None or _failed_references(refs):  # failed reference rollouts run again, like failed episodes
         metas = {tid: m for tid, (_, m) in prepared.items()}
