@@ -90,7 +90,7 @@ def validate(cfg: DemoConfig) -> None:
     """Every setting checked before the first stage, so that a typo fails in seconds, not after collection."""
     from gato.data.registry import resolve_patterns
     from gato.train.config import PRESET_DEFAULTS
-    from gato.vl.corpus import SOURCES
+    from gato.vl.corpus import parse_sources
 
     if cfg.minutes <= 0:
         raise ValueError(f"--minutes {cfg.minutes}: must be > 0")
@@ -99,9 +99,7 @@ def validate(cfg: DemoConfig) -> None:
     for key in ("episodes", "eval_episodes"):
         if getattr(cfg, key) < 0:
             raise ValueError(f"--{key.replace('_', '-')} {getattr(cfg, key)}: must be >= 0 (0: scaled to the budget)")
-    bad = [s for s in (x.strip() for x in cfg.text_sources.split(",")) if s and s not in SOURCES]
-    if bad:
-        raise ValueError(f"--text-sources: unknown {bad}; available: {','.join(SOURCES)}")
+    parse_sources(cfg.text_sources)
     resolve_patterns(list(cfg.tasks))  # names a pattern that matches no task
     out = Path(cfg.out)
     if cfg.fresh and out.exists():

@@ -5,9 +5,9 @@ checkpoint and its weights file, the resolved task ids, episodes, seed, temperat
 each task's prompt digest and card returns, step cap, precision, parallel sampling, data, tokenizer,
 reference episodes). One line follows per finished episode, one per measured reference episode (random or
 expert rollouts of tasks without usable card returns), and one per set of reference returns once they are
-known. A run whose ``OUT`` holds a journal with the same key takes
-the finished ``ok`` episodes, reference episodes and reference returns from it, and runs only the rest. Failed
-episodes are run again, because their failures (a timeout under load, a dead worker) are mostly transient.
+known. A run whose ``OUT`` holds a journal with the same key takes the finished ``ok`` episodes, reference
+episodes and reference returns from it, and runs only the rest. Failed episodes are run again, because their
+failures (a timeout under load, a dead worker) are mostly transient.
 A journal with a different key is refused, naming the fields that differ.
 
 Episode ``i`` of a task uses seed ``seed + i``, and a row's window never depends on the batch

@@ -38,12 +38,9 @@ def run(args: argparse.Namespace) -> int:
     bad = [s for s in parts if s not in PARTS]
     if bad:
         raise ValueError(f"unknown --parts {bad}; choose from {list(PARTS)}")
-    from gato.vl.corpus import SOURCES
+    from gato.vl.corpus import parse_sources
 
-    sources = [s.strip() for s in args.text_sources.split(",") if s.strip()]
-    unknown = [s for s in sources if s not in SOURCES]
-    if unknown or not sources:
-        raise ValueError(f"--text-sources: unknown {unknown or 'empty list'}; available: {','.join(SOURCES)}")
+    sources = parse_sources(args.text_sources)
     if args.n_train < 1 or args.n_heldout < 1:
         raise ValueError(f"--n-train {args.n_train} and --n-heldout {args.n_heldout} must be >= 1")
     if args.vocab_size < 2:

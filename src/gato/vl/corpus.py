@@ -154,6 +154,15 @@ def split_documents(docs: Sequence[Document], heldout_fraction: float = 0.1, see
     return [d for d in docs if d.doc_id not in held], [d for d in docs if d.doc_id in held]
 
 
+def parse_sources(text: str) -> list[str]:
+    """``--text-sources`` (comma-separated) as a list, refusing an unknown or empty one."""
+    sources = [s.strip() for s in text.split(",") if s.strip()]
+    unknown = [s for s in sources if s not in SOURCES]
+    if unknown or not sources:
+        raise ValueError(f"--text-sources: unknown {unknown or 'empty list'}; available: {','.join(SOURCES)}")
+    return sources
+
+
 def build_text_corpus(
     out_dir, sources: Iterable[str] = SOURCES, *, cache_dir=None, heldout_fraction: float = 0.1, seed: int = 0
 ) -> dict[str, Path]:
