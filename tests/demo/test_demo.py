@@ -41,7 +41,7 @@ def test_short_demo_end_to_end(tmp_path):
 @pytest.mark.parametrize(
     "change, message",
     [
-        ({"preset": "nosuch"}, "--preset 'nosuch': unknown"),
+        ({"preset": "nosuch"}, "--preset 'nosuch': must be one of debug, "),
         ({"text_sources": "shakespeare,bogus"}, r"--text-sources: unknown \['bogus'\]"),
         ({"eval_episodes": -1}, "--eval-episodes -1: must be >= 0"),
         ({"tasks": ("control/NoSuch-v0",)}, "matches no task"),

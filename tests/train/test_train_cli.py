@@ -71,16 +71,17 @@ def test_a_domain_weighted_twice_is_rejected():
 @pytest.mark.parametrize(
     "field, value, message",
     [
-        ("batch_size", 0, "batch_size must be positive, got 0"),  # not silently the preset's 4
-        ("seq_len", 0, "seq_len must be positive, got 0"),
-        ("decay_steps", 0, "decay_steps must be positive, got 0"),
-        ("warmup_steps", -1, "warmup_steps must be >= 0"),
-        ("min_lr_ratio", 2.0, r"min_lr_ratio must be in \[0, 1\]"),
-        ("keep_last", -1, "keep_last must be >= 0"),
-        ("grad_clip", -1.0, "grad_clip must be >= 0"),
-        ("weight_decay", -0.1, "weight_decay must be >= 0"),
-        ("beta2", 1.0, r"beta2 must be in \[0, 1\)"),
-        ("num_threads", -1, "num_threads must be >= 0"),
+        ("batch_size", 0, "--batch-size 0: must be >= 1"),  # not silently the preset's 4
+        ("seq_len", 0, "--seq-len 0: must be >= 2 tokens"),
+        ("decay_steps", 0, "--decay-steps 0: must be >= 1"),
+        ("warmup_steps", -1, "--warmup-steps -1: must be >= 0"),
+        ("min_lr_ratio", 2.0, r"--min-lr-ratio 2.0: must be in \[0, 1\]"),
+        ("keep_last", -1, "--keep-last -1: must be >= 0"),
+        ("grad_clip", -1.0, "--grad-clip -1.0: must be >= 0"),
+        ("weight_decay", -0.1, "--weight-decay -0.1: must be >= 0"),
+        ("beta2", 1.0, r"--beta2 1.0: must be in \[0, 1\)"),
+        ("lr", float("nan"), "--lr nan: must be > 0"),
+        ("num_threads", -1, r"--num-threads -1: must be >= 0 \(0: PyTorch's default\)"),
     ],
 )
 def test_bad_training_numbers_are_refused(field, value, message):

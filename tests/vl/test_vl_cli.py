@@ -55,7 +55,7 @@ def test_chat_quit_and_seeded_replies_repeat(ckpt, monkeypatch, capsys):
     first = chat("hi\n/quit\nnever read\n")
     assert len(first) == 1
     assert chat("hi\n") == first
-    with pytest.raises(SystemExit, match="max-tokens"):
+    with pytest.raises(ValueError, match=r"--max-tokens 128: must be in \[1, "):
         main(["chat", "--checkpoint", str(ckpt), "--max-tokens", "128"])
 
 

@@ -31,16 +31,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from PIL import Image
 
+    from gato.utils.checks import require
     from gato.vl.coco import fit_image
     from gato.vl.generate import generate_text, load_generator
     from gato.vl.sequences import caption_prompt
 
-    if args.temperature < 0:
-        raise SystemExit(f"gato caption: --temperature must be >= 0, got {args.temperature}")
-    if args.max_tokens < 1:
-        raise SystemExit(f"gato caption: --max-tokens must be >= 1, got {args.max_tokens}")
-    if args.image_size < 16 or args.image_size % 16:
-        raise SystemExit(f"gato caption: --image-size must be a positive multiple of 16, got {args.image_size}")
+    require([
+        ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
+        ("--max-tokens", args.max_tokens, args.max_tokens >= 1, ">= 1"),
+        ("--image-size", args.image_size, args.image_size >= 16 and args.image_size % 16 == 0,
+         "a positive multiple of 16 (the patch size)"),
+    ])  # fmt: skip
     images = []
     for path in args.images:
         try:

@@ -29,19 +29,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from gato.utils.checks import require
     from gato.vl.generate import AGENT, DEFAULT_PREAMBLE, Dialogue, load_generator
 
-    if args.temperature < 0:
-        raise SystemExit(f"gato chat: --temperature must be >= 0, got {args.temperature}")
-    if args.max_context is not None and args.max_context < 2:
-        raise SystemExit(f"gato chat: --max-context must be >= 2 tokens (omit it for the training seq_len), got "
-                         f"{args.max_context}")  # fmt: skip
+    require([
+        ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
+        ("--max-context", args.max_context, args.max_context is None or args.max_context >= 2,
+         ">= 2 tokens (omit it for the training seq_len)"),
+    ])  # fmt: skip
     preamble = Path(args.prompt_file).read_text() if args.prompt_file else DEFAULT_PREAMBLE
     gen = load_generator(args.checkpoint, tokenizer=args.tokenizer, device=args.device, max_context=args.max_context)
-    if not 1 <= args.max_tokens < gen.max_context:
-        raise SystemExit(
-            f"gato chat: --max-tokens must be in [1, {gen.max_context}) (the context), got {args.max_tokens}"
-        )
+    require([("--max-tokens", args.max_tokens, 1 <= args.max_tokens < gen.max_context,
+              f"in [1, {gen.max_context}), the context")])  # fmt: skip
     dialogue = Dialogue(gen, preamble, max_tokens=args.max_tokens, temperature=args.temperature, seed=args.seed)
     interactive = sys.stdin.isatty()
     if interactive:

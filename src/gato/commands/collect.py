@@ -31,12 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from gato.data.collect import collect, format_summaries
+    from gato.utils.checks import require
 
-    for flag, value, low in (("--episodes", args.episodes, 1), ("--workers", args.workers, 1),
-                             ("--random-episodes", args.random_episodes, 0),
-                             ("--shard-episodes", args.shard_episodes, 1)):  # fmt: skip
-        if value < low:
-            raise SystemExit(f"gato collect: {flag} must be >= {low}, got {value}")
+    require([
+        ("--episodes", args.episodes, args.episodes >= 1, ">= 1"),
+        ("--workers", args.workers, args.workers >= 1, ">= 1"),
+        ("--random-episodes", args.random_episodes, args.random_episodes >= 0, ">= 0"),
+        ("--shard-episodes", args.shard_episodes, args.shard_episodes >= 1, ">= 1"),
+    ])  # fmt: skip
     try:
         summaries = collect(
             args.tasks,

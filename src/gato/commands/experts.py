@@ -109,12 +109,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"{sum(r['kept'] for r in rows)} kept experts", file=sys.stderr)
         return 0
     if args.experts_command == "train":
-        if args.threads is not None and args.threads < 1:
-            raise SystemExit(f"--threads {args.threads}: must be >= 1 (omit it for torch's choice)")
-        if args.eval_episodes < 1 or (args.budget_minutes is not None and args.budget_minutes <= 0):
-            raise SystemExit(
-                f"--eval-episodes {args.eval_episodes} must be >= 1 and --budget-minutes {args.budget_minutes} > 0"
-            )
+        from gato.utils.checks import require
+
+        require([
+            ("--threads", args.threads, args.threads is None or args.threads >= 1, ">= 1 (omit it for torch's choice)"),
+            ("--eval-episodes", args.eval_episodes, args.eval_episodes >= 1, ">= 1"),
+            ("--budget-minutes", args.budget_minutes, args.budget_minutes is None or args.budget_minutes > 0, "> 0"),
+        ])  # fmt: skip
         if args.threads is not None:
             import torch
 

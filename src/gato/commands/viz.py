@@ -15,6 +15,8 @@ import json
 import sys
 from pathlib import Path
 
+from gato.utils.checks import require
+
 NAME = "viz"
 HELP = "analysis figures: layer-0 attention maps over image patches, t-SNE of per-task embeddings, loss curves"
 
@@ -63,8 +65,7 @@ def _attention(args) -> int:
     from gato.viz.attention import plot_maps, sequence_maps
     from gato.viz.embeddings import load_tasks
 
-    if args.timesteps < 1:
-        raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}")
+    require([("--timesteps", args.timesteps, args.timesteps >= 1, ">= 1")])
     ckpt, model, tok = _load(args)
     (task,) = load_tasks([source_task_dir(args.data, args.task)], tok)
     if not 0 <= args.sequence < len(task.sequences):
@@ -83,8 +84,8 @@ def _attention(args) -> int:
 def _embeddings(args) -> int:
     from gato.viz.embeddings import load_tasks, plot_embeddings, project_2d, task_embeddings
 
-    if args.windows < 1 or args.window < 2:
-        raise ValueError(f"--windows ({args.windows}) must be >= 1 and --window ({args.window}) >= 2")
+    require([("--windows", args.windows, args.windows >= 1, ">= 1"),
+             ("--window", args.window, args.window >= 2, ">= 2 tokens")])  # fmt: skip
     ckpt, model, tok = _load(args)
     from gato.evaluate.suite import default_max_context
 
@@ -107,8 +108,7 @@ def _embeddings(args) -> int:
 def _training(args) -> int:
     from gato.viz.training import DOMAIN_PREFIX, plot_training, read_metrics
 
-    if args.last < 1:
-        raise ValueError(f"--last must be >= 1, got {args.last}")
+    require([("--last", args.last, args.last >= 1, ">= 1")])
     metrics = read_metrics(args.run)
     if args.until is not None:
         metrics = [m for m in metrics if m["step"] <= args.until]

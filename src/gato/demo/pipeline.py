@@ -90,15 +90,15 @@ def validate(cfg: DemoConfig) -> None:
     """Every setting checked before the first stage, so that a typo fails in seconds, not after collection."""
     from gato.data.registry import resolve_patterns
     from gato.train.config import PRESET_DEFAULTS
+    from gato.utils.checks import require
     from gato.vl.corpus import parse_sources
 
-    if cfg.minutes <= 0:
-        raise ValueError(f"--minutes {cfg.minutes}: must be > 0")
-    if cfg.preset not in PRESET_DEFAULTS:
-        raise ValueError(f"--preset {cfg.preset!r}: unknown; valid presets: {', '.join(PRESET_DEFAULTS)}")
-    for key in ("episodes", "eval_episodes"):
-        if getattr(cfg, key) < 0:
-            raise ValueError(f"--{key.replace('_', '-')} {getattr(cfg, key)}: must be >= 0 (0: scaled to the budget)")
+    require([
+        ("--minutes", cfg.minutes, cfg.minutes > 0, "> 0"),
+        ("--preset", cfg.preset, cfg.preset in PRESET_DEFAULTS, f"one of {', '.join(PRESET_DEFAULTS)}"),
+        ("--episodes", cfg.episodes, cfg.episodes >= 0, ">= 0 (0: scaled to the budget)"),
+        ("--eval-episodes", cfg.eval_episodes, cfg.eval_episodes >= 0, ">= 0 (0: scaled to the budget)"),
+    ])  # fmt: skip
     parse_sources(cfg.text_sources)
     resolve_patterns(list(cfg.tasks))  # names a pattern that matches no task
     out = Path(cfg.out)

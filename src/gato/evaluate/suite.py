@@ -61,6 +61,7 @@ class SuiteConfig:
     def validate(self) -> None:
         """Reject bad settings up front, naming the ``gato eval`` flag and the allowed range."""
         from gato.data.store import CARD
+        from gato.utils.checks import require
 
         checks = [
             ("--episodes", self.episodes, self.episodes >= 1, ">= 1"),
@@ -76,9 +77,7 @@ class SuiteConfig:
             ("--prompt-from", self.prompt_from, self.prompt_from in ("start", "end"), "'start' or 'end'"),
             ("--precision", self.precision, self.precision in ("bf16", "fp32"), "'bf16' or 'fp32'"),
         ]  # fmt: skip
-        for flag, value, ok, allowed in checks:
-            if not ok:
-                raise ValueError(f"{flag} {value!r}: must be {allowed}")
+        require(checks)
         if self.data is not None:
             d = Path(self.data)
             if not d.is_dir():

@@ -62,17 +62,19 @@ class FinetuneConfig:
     num_threads: int = 0
 
     def validate(self) -> None:
-        for key in ("episodes", "steps", "eval_every", "eval_episodes", "preselect", "window"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"FinetuneConfig.{key} must be >= 1, got {getattr(self, key)}")
-        for key in ("eval_batch", "batch_size", "seq_len", "max_context"):
-            v = getattr(self, key)
-            if v is not None and v < 1:
-                raise ValueError(f"FinetuneConfig.{key} must be >= 1, got {v}")
-        if self.lr is not None and self.lr <= 0:
-            raise ValueError(f"FinetuneConfig.lr must be positive, got {self.lr}")
-        if self.num_threads < 0:
-            raise ValueError(f"FinetuneConfig.num_threads must be >= 0 (0: PyTorch's default), got {self.num_threads}")
+        from gato.utils.checks import require
+
+        def flag(key: str) -> tuple[str, object]:
+            return "--" + key.replace("_", "-"), getattr(self, key)
+
+        positive = ("episodes", "steps", "eval_every", "eval_episodes", "preselect", "window")
+        require([
+            *((*flag(k), getattr(self, k) >= 1, ">= 1") for k in positive),
+            *((*flag(k), getattr(self, k) is None or getattr(self, k) >= 1, ">= 1")
+              for k in ("eval_batch", "batch_size", "seq_len", "max_context")),
+            (*flag("lr"), self.lr is None or self.lr > 0, "> 0"),
+            (*flag("num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
+        ])  # fmt: skip
 
 
 def scratch_lr(preset: str) -> float:

@@ -96,37 +96,28 @@ class TrainConfig:
         return cfg
 
     def validate(self) -> None:
-        if self.max_minutes < 0:
-            raise ValueError(f"TrainConfig.max_minutes must be >= 0, got {self.max_minutes}")
-        if self.num_threads < 0:
-            raise ValueError(f"TrainConfig.num_threads must be >= 0, got {self.num_threads}")
-        for key in ("steps", "save_every", "log_every"):
-            if getattr(self, key) <= 0:
-                raise ValueError(f"TrainConfig.{key} must be positive, got {getattr(self, key)}")
-        for key in ("batch_size", "seq_len"):
-            v = getattr(self, key)
-            if v is not None and v <= 0:
-                raise ValueError(f"TrainConfig.{key} must be positive, got {v}")
-        if self.seq_len is not None and self.seq_len < 2:
-            raise ValueError(f"TrainConfig.seq_len must be >= 2, got {self.seq_len}")
-        if self.lr is not None and self.lr <= 0:
-            raise ValueError(f"TrainConfig.lr must be positive, got {self.lr}")
-        if self.warmup_steps is not None and self.warmup_steps < 0:
-            raise ValueError(f"TrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
-        if self.decay_steps is not None and self.decay_steps <= 0:
-            raise ValueError(f"TrainConfig.decay_steps must be positive, got {self.decay_steps}")
-        if not 0 <= self.min_lr_ratio <= 1:
-            raise ValueError(f"TrainConfig.min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
-        for key in ("keep_last", "grad_clip", "weight_decay", "eps"):
-            if not getattr(self, key) >= 0:
-                raise ValueError(f"TrainConfig.{key} must be >= 0, got {getattr(self, key)}")
-        for key in ("beta1", "beta2"):
-            if not 0 <= getattr(self, key) < 1:
-                raise ValueError(f"TrainConfig.{key} must be in [0, 1), got {getattr(self, key)}")
-        if self.precision not in ("bf16", "fp32"):
-            raise ValueError(f"TrainConfig.precision must be 'bf16' or 'fp32', got {self.precision!r}")
-        if self.device not in ("auto", "cpu", "cuda"):
-            raise ValueError(f"TrainConfig.device must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        """Refuse bad numbers before any work (and before torch threads are set), naming the ``--flag``."""
+        from gato.utils.checks import require
+
+        def flag(key: str) -> tuple[str, object]:
+            return "--" + key.replace("_", "-"), getattr(self, key)
+
+        require([
+            (*flag("max_minutes"), self.max_minutes >= 0, ">= 0 (0: no limit)"),
+            (*flag("num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
+            *((*flag(k), getattr(self, k) >= 1, ">= 1") for k in ("steps", "save_every", "log_every")),
+            # None means "the preset's value"; a 0 given on purpose must not silently become it
+            (*flag("batch_size"), self.batch_size is None or self.batch_size >= 1, ">= 1"),
+            (*flag("seq_len"), self.seq_len is None or self.seq_len >= 2, ">= 2 tokens"),
+            (*flag("lr"), self.lr is None or self.lr > 0, "> 0"),
+            (*flag("warmup_steps"), self.warmup_steps is None or self.warmup_steps >= 0, ">= 0"),
+            (*flag("decay_steps"), self.decay_steps is None or self.decay_steps >= 1, ">= 1"),
+            (*flag("min_lr_ratio"), 0 <= self.min_lr_ratio <= 1, "in [0, 1]"),
+            *((*flag(k), getattr(self, k) >= 0, ">= 0") for k in ("keep_last", "grad_clip", "weight_decay", "eps")),
+            *((*flag(k), 0 <= getattr(self, k) < 1, "in [0, 1)") for k in ("beta1", "beta2")),
+            (*flag("precision"), self.precision in ("bf16", "fp32"), "'bf16' or 'fp32'"),
+            (*flag("device"), self.device in ("auto", "cpu", "cuda"), "'auto', 'cpu' or 'cuda'"),
+        ])  # fmt: skip
         self.domain_weight_map()
         if self.finetune and not (self.init_from or self.resume):
             raise ValueError("--finetune needs --init-from DIR (a pretrained checkpoint) or --resume")

@@ -1,2 +1,2 @@
-"""Small helpers shared across subpackages: worker-process plumbing (:mod:`gato.utils.processes`) and
-headless figure writing (:mod:`gato.utils.plotting`)."""
+"""Small helpers shared across subpackages: worker-process plumbing (:mod:`gato.utils.processes`),
+headless figure writing (:mod:`gato.utils.plotting`) and the bad-setting check (:mod:`gato.utils.checks`)."""
