@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from gato.demo.pipeline import DemoConfig, run_demo, validate
+from gato.demo.pipeline import DemoConfig, mean_step_seconds, run_demo, validate
 from gato.train.checkpoint import latest_checkpoint
 
 
@@ -62,3 +62,16 @@ def test_fresh_deletes_only_a_demo_directory(tmp_path):
     with pytest.raises(ValueError, match=r"--fresh would delete .* holds more than a demo \(notes.txt\)"):
         validate(DemoConfig(out=str(tmp_path), fresh=True))
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_calibration_pays_for_slow_steps():
+    """Session 9's rates: the old median-rate estimate (1.52 s/step) hid the 850 tok/s step; the mean duration
+    counts it, as the training budget will."""
+    rates = [473, 8513, 7034, 850, 1809, 5389]
+    rows = [{"step": i + 1, "tokens_per_s": r} for i, r in enumerate(rates)]
+    step_s = mean_step_seconds(rows, 8192)
+    assert step_s == pytest.approx(8192 * (1 / 7034 + 1 / 850 + 1 / 1809 + 1 / 5389) / 4)
+    assert step_s > 8192 / sorted(rates[2:])[2]  # above the median-rate estimate
+    assert mean_step_seconds(rows[:1], 8192) == pytest.approx(8192 / 473)  # too few rows: use what there is
+    with pytest.raises(ValueError, match="no steps"):
+        mean_step_seconds([], 8192)

@@ -86,6 +86,22 @@ DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_los
 """What a demo directory holds: ``--fresh`` deletes a directory only when it holds nothing else."""
 
 
+CALIBRATION_STEPS = 12
+"""Training steps the calibration times. Step times vary 5-10x with the batch's mix of images and text, so a
+handful of steps is not enough: session 9's 6-step calibration measured 1.52 s/step where training ran ~2.3."""
+
+
+def mean_step_seconds(rows: list[dict], tokens_per_step: int, *, warmup: int = 2) -> float:
+    """Mean seconds per step of logged rows (``log_every=1``), skipping ``warmup`` rows of one-off start-up cost.
+
+    The mean of the step *durations* (tokens / rate), not the median rate: the budget pays for slow steps too.
+    """
+    rows = rows[warmup:] or rows
+    if not rows:
+        raise ValueError("calibration logged no steps")
+    return sum(tokens_per_step / max(r["tokens_per_s"], 1e-9) for r in rows) / len(rows)
+
+
 def validate(cfg: DemoConfig) -> None:
     """Every setting checked before the first stage, so that a typo fails in seconds, not after collection."""
     from gato.data.registry import resolve_patterns
@@ -142,14 +158,12 @@ def run_demo(cfg: DemoConfig) -> Path:
     with Stage(cfg, "calibrate"):
         calib = out / "calibration"
         shutil.rmtree(calib, ignore_errors=True)
-        _check(gato(["train", *common, "--out", str(calib), "--steps", "6", "--save-every", "1000", "--log-every", "1",
-                     "--no-progress"]), "calibration")  # fmt: skip
+        _check(gato(["train", *common, "--out", str(calib), "--steps", str(CALIBRATION_STEPS), "--save-every", "1000",
+                     "--log-every", "1", "--no-progress"]), "calibration")  # fmt: skip
         from gato.train.config import PRESET_DEFAULTS
 
-        rows = _metrics(calib)[2:] or _metrics(calib)  # the first steps include one-off warm-up
         d = PRESET_DEFAULTS[cfg.preset]
-        tps = sorted(r["tokens_per_s"] for r in rows)[len(rows) // 2]
-        step_s = d["batch_size"] * d["seq_len"] / max(tps, 1e-9)
+        step_s = mean_step_seconds(_metrics(calib), d["batch_size"] * d["seq_len"])
     spent = time.perf_counter() - t_start
     remaining = budget_s - spent
     train_s = max(30.0, 0.6 * remaining)
