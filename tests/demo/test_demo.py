@@ -26,8 +26,10 @@ def test_short_demo_end_to_end(tmp_path):
     assert steps == sorted(set(steps))  # the resumed half continues the first, no repeated steps
     latest = latest_checkpoint(out / "run")
     assert latest is not None and latest.name == f"checkpoint-{steps[-1]}"
-    assert len(list((out / "run").glob("checkpoint-*"))) >= 2  # one per training half at least
-    assert {"collect", "train (first half)", "train (resumed)", "evaluate"} <= set(cfg.timings)
+    assert len(list((out / "run").glob("checkpoint-*"))) >= 3  # timed warm-up, then one per half at least
+    assert steps[-1] > 20  # trained past the debug preset's 20 timed warm-up steps
+    assert {"collect", "train (warm-up, timed)", "train (resumed, first half)", "train (resumed, second half)",
+            "evaluate"} <= set(cfg.timings)  # fmt: skip
     assert "## Per domain" in text and "control" in text
     assert "| task | episodes | mean length |" in text  # the per-task table `gato eval-merge --markdown` prints
     assert (out / "training_loss.png").stat().st_size > 0 and "![training loss](training_loss.png)" in text
@@ -64,14 +66,14 @@ def test_fresh_deletes_only_a_demo_directory(tmp_path):
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
-def test_calibration_pays_for_slow_steps():
-    """Session 9's rates: the old median-rate estimate (1.52 s/step) hid the 850 tok/s step; the mean duration
-    counts it, as the training budget will."""
+def test_step_time_is_the_mean_window_duration():
+    """Session 9's 6-step calibration rates: the old median-rate estimate (1.52 s/step) hid the 850 tok/s step;
+    the mean of the step durations counts it, as the training budget will. The first row (start-up) is skipped."""
     rates = [473, 8513, 7034, 850, 1809, 5389]
-    rows = [{"step": i + 1, "tokens_per_s": r} for i, r in enumerate(rates)]
+    rows = [{"step": 5 * (i + 1), "tokens_per_s": r} for i, r in enumerate(rates)]
     step_s = mean_step_seconds(rows, 8192)
-    assert step_s == pytest.approx(8192 * (1 / 7034 + 1 / 850 + 1 / 1809 + 1 / 5389) / 4)
-    assert step_s > 8192 / sorted(rates[2:])[2]  # above the median-rate estimate
+    assert step_s == pytest.approx(8192 * sum(1 / r for r in rates[1:]) / 5)
+    assert step_s > 8192 / sorted(rates[1:])[2]  # above the median-rate estimate
     assert mean_step_seconds(rows[:1], 8192) == pytest.approx(8192 / 473)  # too few rows: use what there is
     with pytest.raises(ValueError, match="no steps"):
         mean_step_seconds([], 8192)

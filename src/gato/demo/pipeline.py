@@ -2,9 +2,9 @@
 
 Every stage is the public CLI (``gato collect``, ``gato train``, ``gato eval``) called in-process, so the
 demo exercises exactly what a user types. The time budget (``--minutes``) is split across stages; the
-number of training steps is *measured*, not assumed: a short calibration run times this machine, and the
-step count that fits the training share of the budget follows from it. Training is done in two halves
-with ``--resume`` in between, so every demo run also proves resumption.
+number of training steps is *measured*, not assumed: the preset's learning-rate warm-up steps are timed on this
+machine, and the step count that fits the training share of the budget follows from them. Training then
+resumes twice (two halves), so every demo run also proves resumption.
 """
 
 from __future__ import annotations
@@ -83,22 +83,19 @@ def _metrics(run_dir: Path) -> list[dict]:
 
 
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
-"""What a demo directory holds: ``--fresh`` deletes a directory only when it holds nothing else."""
+"""What a demo directory holds (``calibration``: written by demos before session 9): ``--fresh`` deletes a
+directory only when it holds nothing else."""
 
 
-CALIBRATION_STEPS = 12
-"""Training steps the calibration times. Step times vary 5-10x with the batch's mix of images and text, so a
-handful of steps is not enough: session 9's 6-step calibration measured 1.52 s/step where training ran ~2.3."""
+def mean_step_seconds(rows: list[dict], tokens_per_step: int, *, skip: int = 1) -> float:
+    """Mean seconds per step of a run's logged rows, skipping ``skip`` rows (the first holds one-off start-up).
 
-
-def mean_step_seconds(rows: list[dict], tokens_per_step: int, *, warmup: int = 2) -> float:
-    """Mean seconds per step of logged rows (``log_every=1``), skipping ``warmup`` rows of one-off start-up cost.
-
-    The mean of the step *durations* (tokens / rate), not the median rate: the budget pays for slow steps too.
+    Each row's ``tokens_per_s`` covers the steps since the previous row, so each row gives one window's step
+    duration (tokens / rate); their mean, not the median rate, because the budget pays for slow steps too.
     """
-    rows = rows[warmup:] or rows
+    rows = rows[skip:] or rows
     if not rows:
-        raise ValueError("calibration logged no steps")
+        raise ValueError("the timed warm-up logged no steps")
     return sum(tokens_per_step / max(r["tokens_per_s"], 1e-9) for r in rows) / len(rows)
 
 
@@ -155,35 +152,33 @@ def run_demo(cfg: DemoConfig) -> Path:
     common = ["--preset", cfg.preset, "--data", str(data), "--seed", str(cfg.seed), "--tokenizer", str(tokenizer),
               "--log-every", "5", "--num-threads", "2"]  # fmt: skip
 
-    with Stage(cfg, "calibrate"):
-        calib = out / "calibration"
-        shutil.rmtree(calib, ignore_errors=True)
-        _check(gato(["train", *common, "--out", str(calib), "--steps", str(CALIBRATION_STEPS), "--save-every", "1000",
-                     "--log-every", "1", "--no-progress"]), "calibration")  # fmt: skip
-        from gato.train.config import PRESET_DEFAULTS
+    from gato.train.config import PRESET_DEFAULTS
 
-        d = PRESET_DEFAULTS[cfg.preset]
-        step_s = mean_step_seconds(_metrics(calib), d["batch_size"] * d["seq_len"])
-    spent = time.perf_counter() - t_start
-    remaining = budget_s - spent
-    train_s = max(30.0, 0.6 * remaining)
-    steps = max(10, int(train_s / step_s))
-    print(f"demo: {step_s:.2f} s/step measured; training {steps} steps (~{train_s / 60:.1f} min)", flush=True)
-    # --max-minutes guards the budget when the machine turns out slower than the calibration measured
-    half = ["--decay-steps", str(steps), "--max-minutes", f"{train_s / 120.0:.3f}", "--resume"]
-    with Stage(cfg, "train (first half)"):
-        argv = [
-            "train",
-            *common,
-            "--out",
-            str(run),
-            "--steps",
-            str(steps // 2),
-            "--save-every",
-            str(max(1, steps // 2)),
-        ]
+    d = PRESET_DEFAULTS[cfg.preset]
+    train_s = max(30.0, 0.6 * (budget_s - (time.perf_counter() - t_start)))
+    # The warm-up steps are timed to plan the rest: their learning rate does not depend on the step count still
+    # to be chosen (linear ramp, optim.lr_at), so the run equals one planned from the start, and no calibration
+    # steps are thrown away. Step times vary 5-10x with the batch's mix of images and text, so a short separate
+    # calibration misjudged them by +-35% (session 9); ~100 steps do not. Every call resumes, so a demo run
+    # again after a crash continues its training towards the same plan.
+    with Stage(cfg, "train (warm-up, timed)"):
+        argv = ["train", *common, "--out", str(run), "--steps", str(d["warmup_steps"]), "--max-minutes",
+                f"{train_s / 180.0:.3f}", "--save-every", str(d["warmup_steps"]), "--resume"]  # fmt: skip
+        _check(gato(argv), "warm-up training")
+    warm_rows = [r for r in _metrics(run) if r["step"] <= d["warmup_steps"]]
+    warm_done = warm_rows[-1]["step"] if warm_rows else 0  # below warmup_steps if --max-minutes cut it
+    step_s = mean_step_seconds(warm_rows, d["batch_size"] * d["seq_len"])
+    left_s = max(train_s - cfg.timings["train (warm-up, timed)"], 10 * step_s)
+    steps = warm_done + max(10, int(left_s / step_s))
+    print(f"demo: {step_s:.2f} s/step over {warm_done} warm-up steps; training to step {steps} (~{left_s / 60:.1f} "
+          "more min)", flush=True)  # fmt: skip
+    # --max-minutes guards the budget when later steps turn out slower than the warm-up's
+    half = ["--decay-steps", str(steps), "--max-minutes", f"{left_s / 120.0:.3f}", "--resume"]
+    with Stage(cfg, "train (resumed, first half)"):
+        mid = (warm_done + steps) // 2
+        argv = ["train", *common, "--out", str(run), "--steps", str(mid), "--save-every", str(max(1, mid))]
         _check(gato([*argv, *half]), "training")
-    with Stage(cfg, "train (resumed)"):
+    with Stage(cfg, "train (resumed, second half)"):
         argv = ["train", *common, "--out", str(run), "--steps", str(steps), "--save-every", str(max(1, steps // 4))]
         _check(gato([*argv, *half]), "resumed training")
     # one batched forward per step across tasks: rows of different tasks share the model call
