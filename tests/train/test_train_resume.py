@@ -69,5 +69,5 @@ def test_max_minutes_stops_early_with_a_checkpoint_and_resume_continues(tmp_path
     assert latest_checkpoint(out).name == "checkpoint-1"
     rest = train(_cfg(out, steps=3, resume=True), _sampler())
     assert [h["step"] for h in rest] == [2, 3]
-    with pytest.raises(ValueError, match="max_minutes"):
+    with pytest.raises(ValueError, match="--max-minutes -1: must be >= 0"):
         TrainConfig(out=str(out), preset="debug", max_minutes=-1).resolved()
