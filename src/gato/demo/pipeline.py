@@ -158,9 +158,9 @@ def run_demo(cfg: DemoConfig) -> Path:
     train_s = max(30.0, 0.6 * (budget_s - (time.perf_counter() - t_start)))
     # The warm-up steps are timed to plan the rest: their learning rate does not depend on the step count still
     # to be chosen (linear ramp, optim.lr_at), so the run equals one planned from the start, and no calibration
-    # steps are thrown away. Step times vary 5-10x with the batch's mix of images and text, so a short separate
-    # calibration misjudged them by +-35% (session 9); ~100 steps do not. Every call resumes, so a demo run
-    # again after a crash continues its training towards the same plan.
+    # steps are thrown away. Single steps took 0.9-9.3 s in one 12-step calibration, so a short separate
+    # calibration misjudged the rate by +-35% (session 9); ~100 steps average that out. Every call resumes, so a
+    # demo run again after a crash continues its training towards the same plan.
     with Stage(cfg, "train (warm-up, timed)"):
         argv = ["train", *common, "--out", str(run), "--steps", str(d["warmup_steps"]), "--max-minutes",
                 f"{train_s / 180.0:.3f}", "--save-every", str(d["warmup_steps"]), "--resume"]  # fmt: skip
