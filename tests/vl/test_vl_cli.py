@@ -72,7 +72,7 @@ def test_caption_prints_one_line_per_image(ckpt, tmp_path, capsys):
     assert main(["caption", "--checkpoint", str(ckpt), str(scene), "--question", "what colour is the circle?",
                  "--max-tokens", "3", "--seed", "1"]) == 0  # fmt: skip
     assert capsys.readouterr().out.startswith(f"{scene}\t")
-    with pytest.raises(SystemExit, match="cannot read image"):
+    with pytest.raises(ValueError, match="missing.png: cannot read image"):
         main(["caption", "--checkpoint", str(ckpt), str(tmp_path / "missing.png")])
 
 

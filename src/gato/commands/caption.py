@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
             with Image.open(path) as pil:
                 images.append(fit_image(pil, args.image_size, upscale=True)[0])
         except (OSError, ValueError) as e:
-            raise SystemExit(f"gato caption: cannot read image {path}: {e}") from None
+            raise ValueError(f"{path}: cannot read image: {e}") from None
     gen = load_generator(args.checkpoint, tokenizer=args.tokenizer, device=args.device)
     prompts = [caption_prompt(gen.tokenizer, img, args.question) for img in images]
     texts = generate_text(gen, prompts, max_new_tokens=args.max_tokens, temperature=args.temperature, seed=args.seed)
