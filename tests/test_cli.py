@@ -69,6 +69,8 @@ BAD_FLAGS = [
     (["viz", "attention", "--checkpoint", "CK", "--data", "D", "--task", "t", "--timesteps", "0"],
      "--timesteps 0: must be >= 1"),
     (["viz", "embeddings", "--checkpoint", "CK", "--data", "D", "--window", "1"], "--window 1: must be >= 2 tokens"),
+    (["vl-data", "--out", "out", "--n-heldout", "0"], "--n-heldout 0: must be >= 1"),
+    (["vl-data", "--out", "out", "--vocab-size", "1"], "--vocab-size 1: must be >= 2"),
     (["finetune", "--checkpoint", "CK", "--task", "control/CartPole-v1", "--data", "D", "--episodes", "0"],
      "--episodes 0: must be >= 1"),
     (["finetune", "--checkpoint", "CK", "--task", "control/CartPole-v1", "--data", "D", "--episodes", "2",

@@ -62,18 +62,15 @@ class FinetuneConfig:
     num_threads: int = 0
 
     def validate(self) -> None:
-        from gato.utils.checks import require
-
-        def flag(key: str) -> tuple[str, object]:
-            return "--" + key.replace("_", "-"), getattr(self, key)
+        from gato.utils.checks import flag_of, require
 
         positive = ("episodes", "steps", "eval_every", "eval_episodes", "preselect", "window")
         require([
-            *((*flag(k), getattr(self, k) >= 1, ">= 1") for k in positive),
-            *((*flag(k), getattr(self, k) is None or getattr(self, k) >= 1, ">= 1")
+            *((*flag_of(self, k), getattr(self, k) >= 1, ">= 1") for k in positive),
+            *((*flag_of(self, k), getattr(self, k) is None or getattr(self, k) >= 1, ">= 1")
               for k in ("eval_batch", "batch_size", "seq_len", "max_context")),
-            (*flag("lr"), self.lr is None or self.lr > 0, "> 0"),
-            (*flag("num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
+            (*flag_of(self, "lr"), self.lr is None or self.lr > 0, "> 0"),
+            (*flag_of(self, "num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
         ])  # fmt: skip
 
 

@@ -13,6 +13,7 @@ import typing
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 
 from gato.model.configuration_gato import PRESETS
+from gato.utils.checks import flag_name
 
 
 def _f(default, help: str, **kw):
@@ -97,26 +98,24 @@ class TrainConfig:
 
     def validate(self) -> None:
         """Refuse bad numbers before any work (and before torch threads are set), naming the ``--flag``."""
-        from gato.utils.checks import require
-
-        def flag(key: str) -> tuple[str, object]:
-            return "--" + key.replace("_", "-"), getattr(self, key)
+        from gato.utils.checks import flag_of, require
 
         require([
-            (*flag("max_minutes"), self.max_minutes >= 0, ">= 0 (0: no limit)"),
-            (*flag("num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
-            *((*flag(k), getattr(self, k) >= 1, ">= 1") for k in ("steps", "save_every", "log_every")),
+            (*flag_of(self, "max_minutes"), self.max_minutes >= 0, ">= 0 (0: no limit)"),
+            (*flag_of(self, "num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
+            *((*flag_of(self, k), getattr(self, k) >= 1, ">= 1") for k in ("steps", "save_every", "log_every")),
             # None means "the preset's value"; a 0 given on purpose must not silently become it
-            (*flag("batch_size"), self.batch_size is None or self.batch_size >= 1, ">= 1"),
-            (*flag("seq_len"), self.seq_len is None or self.seq_len >= 2, ">= 2 tokens"),
-            (*flag("lr"), self.lr is None or self.lr > 0, "> 0"),
-            (*flag("warmup_steps"), self.warmup_steps is None or self.warmup_steps >= 0, ">= 0"),
-            (*flag("decay_steps"), self.decay_steps is None or self.decay_steps >= 1, ">= 1"),
-            (*flag("min_lr_ratio"), 0 <= self.min_lr_ratio <= 1, "in [0, 1]"),
-            *((*flag(k), getattr(self, k) >= 0, ">= 0") for k in ("keep_last", "grad_clip", "weight_decay", "eps")),
-            *((*flag(k), 0 <= getattr(self, k) < 1, "in [0, 1)") for k in ("beta1", "beta2")),
-            (*flag("precision"), self.precision in ("bf16", "fp32"), "'bf16' or 'fp32'"),
-            (*flag("device"), self.device in ("auto", "cpu", "cuda"), "'auto', 'cpu' or 'cuda'"),
+            (*flag_of(self, "batch_size"), self.batch_size is None or self.batch_size >= 1, ">= 1"),
+            (*flag_of(self, "seq_len"), self.seq_len is None or self.seq_len >= 2, ">= 2 tokens"),
+            (*flag_of(self, "lr"), self.lr is None or self.lr > 0, "> 0"),
+            (*flag_of(self, "warmup_steps"), self.warmup_steps is None or self.warmup_steps >= 0, ">= 0"),
+            (*flag_of(self, "decay_steps"), self.decay_steps is None or self.decay_steps >= 1, ">= 1"),
+            (*flag_of(self, "min_lr_ratio"), 0 <= self.min_lr_ratio <= 1, "in [0, 1]"),
+            *((*flag_of(self, k), getattr(self, k) >= 0, ">= 0")
+              for k in ("keep_last", "grad_clip", "weight_decay", "eps")),
+            *((*flag_of(self, k), 0 <= getattr(self, k) < 1, "in [0, 1)") for k in ("beta1", "beta2")),
+            (*flag_of(self, "precision"), self.precision in ("bf16", "fp32"), "'bf16' or 'fp32'"),
+            (*flag_of(self, "device"), self.device in ("auto", "cpu", "cuda"), "'auto', 'cpu' or 'cuda'"),
         ])  # fmt: skip
         self.domain_weight_map()
         if self.finetune and not (self.init_from or self.resume):
@@ -158,7 +157,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls=TrainConfig) -> None:
     """Add one ``--flag`` per dataclass field, help text and choices from the field metadata."""
     hints = typing.get_type_hints(cls)
     for f in fields(cls):
-        flag = "--" + f.name.replace("_", "-")
+        flag = flag_name(f.name)
         meta, tp = dict(f.metadata), _inner_type(hints[f.name])
         help_text = meta.pop("help")
         negatable = meta.pop("negatable", False)

@@ -9,6 +9,16 @@ Check = tuple[str, object, bool, str]
 """``(flag, value, ok, allowed)``: ``ok`` is the already evaluated condition; ``allowed`` reads after "must be"."""
 
 
+def flag_name(field: str) -> str:
+    """The command-line flag of a dataclass config field (CleanRL style): ``warmup_steps`` -> ``--warmup-steps``."""
+    return "--" + field.replace("_", "-")
+
+
+def flag_of(config: object, field: str) -> tuple[str, object]:
+    """``(flag, value)`` of one field of such a config, the first two items of a :data:`Check`."""
+    return flag_name(field), getattr(config, field)
+
+
 def require(checks: Iterable[Check]) -> None:
     """Raise ``ValueError("FLAG VALUE: must be ALLOWED")`` for the first check whose ``ok`` is false.
 

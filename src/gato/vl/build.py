@@ -38,13 +38,15 @@ def run(args: argparse.Namespace) -> int:
     bad = [s for s in parts if s not in PARTS]
     if bad:
         raise ValueError(f"unknown --parts {bad}; choose from {list(PARTS)}")
+    from gato.utils.checks import require
     from gato.vl.corpus import parse_sources
 
     sources = parse_sources(args.text_sources)
-    if args.n_train < 1 or args.n_heldout < 1:
-        raise ValueError(f"--n-train {args.n_train} and --n-heldout {args.n_heldout} must be >= 1")
-    if args.vocab_size < 2:
-        raise ValueError(f"--vocab-size must be >= 2, got {args.vocab_size}")
+    require([
+        ("--n-train", args.n_train, args.n_train >= 1, ">= 1"),
+        ("--n-heldout", args.n_heldout, args.n_heldout >= 1, ">= 1"),
+        ("--vocab-size", args.vocab_size, args.vocab_size >= 2, ">= 2"),
+    ])  # fmt: skip
     out = Path(args.out)
     summary: dict = {}
     if "text" in parts:
