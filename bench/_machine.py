@@ -12,7 +12,8 @@ import platform
 
 
 def machine_info(*, torch: bool = True, device: str | None = None, python: bool = False) -> dict:
-    """Platform, processor, CPU count and 1-minute load average; with ``torch``, its version and intra-op
+    """Platform, processor, CPU count, CPU model and its native-bf16 flags (``cpu_bf16_flags``: ``amx_bf16``,
+    ``avx512_bf16``; empty on an AVX2-only CPU) and 1-minute load average; with ``torch``, its version and intra-op
     thread count; with ``device`` (which needs ``torch``), ``gpu``: the CUDA device's name, ``None`` for a
     non-CUDA device; with ``python``, the interpreter version."""
     if device is not None and not torch:
@@ -22,6 +23,13 @@ def machine_info(*, torch: bool = True, device: str | None = None, python: bool 
         "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
     }
+    try:  # the CPU model and its native-bf16 flags: what --precision auto decided on
+        from gato.utils.precision import cpu_bf16_flags, read_cpu_info
+
+        info["cpu_model"], flags = read_cpu_info()
+        info["cpu_bf16_flags"] = cpu_bf16_flags(flags)
+    except ImportError:
+        pass
     if python:
         info["python"] = platform.python_version()
     if torch:
@@ -33,6 +41,16 @@ def machine_info(*, torch: bool = True, device: str | None = None, python: bool 
             info["gpu"] = _torch.cuda.get_device_name() if device.startswith("cuda") else None
     info["load_avg_1m"] = round(os.getloadavg()[0], 2)
     return info
+
+
+def bench_precision(requested: str, device: str = "cpu") -> tuple[str, str]:
+    """A bench's ``--precision`` (``auto`` by default, as in the ``gato`` commands) resolved once with
+    :func:`gato.utils.precision.resolve_precision` and printed as the bench's first line: ``(precision, why)``."""
+    from gato.utils.precision import precision_line, resolve_precision
+
+    precision, why = resolve_precision(requested, device)
+    print(precision_line(precision, why), flush=True)
+    return precision, why
 
 
 def matmul_peak_gflops(dtype: str = "bfloat16", n: int = 2048, seconds: float = 3.0) -> float:

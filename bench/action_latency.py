@@ -1,8 +1,8 @@
 """Per-action latency of GatoPolicy at a full 1024-token context: full recompute vs KV cache vs parallel
 action sampling (paper §2.4 and appendix G), measured in one run on the same weights.
 
-    .venv/bin/python bench/action_latency.py                   # tiny preset, CPU, 1 torch thread
-    .venv/bin/python bench/action_latency.py --precision bf16         # gato eval's default precision
+    .venv/bin/python bench/action_latency.py                   # tiny preset, CPU, 1 torch thread, --precision auto
+    .venv/bin/python bench/action_latency.py --precision fp32 # the exact reference (auto: bf16 on AMX/AVX512-BF16)
     .venv/bin/python bench/action_latency.py --device cuda --threads 0
 
 Task shape: Meta-World (39-d continuous observation, 4-d continuous action), so a timestep is
@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _machine import machine_info
+from _machine import bench_precision, machine_info
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
@@ -51,10 +51,12 @@ def main() -> None:
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32",
-                   help="bf16: autocast with bf16 KV caches (gato eval's default)")  # fmt: skip
+    p.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto",
+                   help="auto (gato eval's default): bf16 where the device runs it natively, else fp32; "
+                        "bf16: autocast with bf16 KV caches")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
+    args.precision, precision_why = bench_precision(args.precision, args.device)
 
     import gymnasium as gym
     import torch
@@ -120,6 +122,7 @@ def main() -> None:
         "step_tokens": STEP_TOKENS,
         "device": args.device,
         "precision": args.precision,
+        "precision_reason": precision_why,
         "results": results,
         "machine": machine_info(device=args.device),
     }

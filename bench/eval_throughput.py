@@ -9,8 +9,9 @@ against one environment at a time, same model, same tasks, same seeds.
 The model has random weights (greedy CartPole episodes then last ~10 steps) and is prompted with the first
 ``--prompt-tokens`` tokens of a CartPole expert demonstration (4 + 1 + 1 = 6 tokens per timestep). Environments
 run in worker processes (:class:`ProcessEnvPool`, started before timing). Results are checked identical
-across batch sizes of one precision (episode i always uses seed i); ``--precisions fp32 bf16`` also times bf16
-autocast with bf16 KV caches (``gato eval``'s default) against fp32. The last stdout line is one JSON object.
+across batch sizes of one precision (episode i always uses seed i). ``--precisions`` defaults to ``auto``
+(``gato eval``'s default: bf16 autocast with bf16 KV caches where the device runs bf16 natively, else fp32);
+``--precisions fp32 bf16`` times both. The last stdout line is one JSON object.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _machine import machine_info
+from _machine import bench_precision, machine_info
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
@@ -65,12 +66,15 @@ def main() -> None:
     p.add_argument("--tasks", nargs="+", default=["control/CartPole-v1"])
     p.add_argument("--episodes", type=int, default=64, help="episodes per task and batch size")
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16])
-    p.add_argument("--precisions", nargs="+", default=["bf16"], choices=["fp32", "bf16"])
+    p.add_argument("--precisions", nargs="+", default=["auto"], choices=["auto", "fp32", "bf16"])
     p.add_argument("--prompt-tokens", type=int, default=256)
     p.add_argument("--max-context", type=int, default=1024)
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
+    resolved = [bench_precision(prec, args.device) for prec in args.precisions]
+    args.precisions = list(dict.fromkeys(prec for prec, _ in resolved))  # "auto fp32" on AVX2 times fp32 once
+    reasons = {prec: why for prec, why in reversed(resolved)}
 
     import torch
 
@@ -125,6 +129,7 @@ def main() -> None:
         "prompt_tokens": [len(t.context.prompt) if t.context.prompt is not None else 0 for t in tasks],
         "max_context": args.max_context,
         "device": args.device,
+        "precision_reasons": reasons,
         "runs": runs,
         "machine": machine_info(),
     }

@@ -4,7 +4,8 @@
     .venv/bin/python bench/loader_throughput.py --data DATA/         # collected task dirs
     .venv/bin/python bench/loader_throughput.py --no-model --trainer-tokens-per-s 7000
 
-The trainer rate is measured here with a ``gato.model`` preset (fwd + bwd + AdamW, bf16 autocast on CPU)
+The trainer rate is measured here with a ``gato.model`` preset (fwd + bwd + AdamW on CPU, ``--precision``
+auto: bf16 autocast where the CPU runs bf16 natively, else fp32)
 unless ``--no-model``; ``--trainer-tokens-per-s`` is the fallback (7000 tok/s: the tiny-model rate measured
 on this project's 2-core CPU machine). The ratio says how many trainer processes one loader keeps fed.
 The last line printed is one JSON object with every figure and the machine.
@@ -20,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _machine import machine_info
+from _machine import bench_precision, machine_info
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
@@ -80,7 +81,7 @@ def synthetic(root: Path, episodes: int, seed: int = 0) -> list[str]:
     return [str(root)]
 
 
-def measure_model(preset: str, seq_len: int, batch_size: int, sampler, steps: int) -> float | None:
+def measure_model(preset: str, seq_len: int, batch_size: int, sampler, steps: int, precision: str) -> float | None:
     try:
         import torch
 
@@ -95,7 +96,7 @@ def measure_model(preset: str, seq_len: int, batch_size: int, sampler, steps: in
     times = []
     for k, batch in enumerate(batches):
         t0 = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
             out = model(batch)
         loss = out.loss_sum / max(float(out.num_targets), 1.0)
         opt.zero_grad(set_to_none=True)
@@ -117,7 +118,9 @@ def main() -> None:
     ap.add_argument("--preset", default="tiny", help="model preset for the trainer-rate measurement")
     ap.add_argument("--model-steps", type=int, default=5)
     ap.add_argument("--no-model", action="store_true", help="do not measure a model; use --trainer-tokens-per-s")
+    ap.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"), help="of the trainer measurement")
     args = ap.parse_args()
+    precision = None if args.no_model else bench_precision(args.precision, "cpu")[0]
 
     from gato.data.sampler import MixtureSampler
 
@@ -135,9 +138,9 @@ def main() -> None:
         loader = args.batches * args.batch_size * args.seq_len / dt
         trainer, source = args.trainer_tokens_per_s, "argument"
         if not args.no_model:
-            measured = measure_model(args.preset, args.seq_len, args.batch_size, sampler, args.model_steps)
+            measured = measure_model(args.preset, args.seq_len, args.batch_size, sampler, args.model_steps, precision)
             if measured:
-                trainer, source = measured, f"measured: {args.preset} fwd+bwd+AdamW, bf16 autocast, CPU"
+                trainer, source = measured, f"measured: {args.preset} fwd+bwd+AdamW, {precision}, CPU"
     print(f"tasks: {len(stats)}  domains: {sampler.domains}  tokens loaded: {sum(s['tokens'] for s in stats.values())}")
     print(f"sampler init (load + tokenize): {init_s:.2f} s")
     print(f"loader: {loader:,.0f} tok/s ({valid / dt:,.0f} non-padding tok/s), {args.batches / dt:.1f} batches/s")

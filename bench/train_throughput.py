@@ -1,7 +1,8 @@
 """Training throughput of Gato's target-only output layer vs a plain decoder computing full logits.
 
 Both models have the ``tiny`` preset's shape (blocks, width, heads, GEGLU FFN, tied 33,025-entry output) and
-run fwd + bwd under bf16 autocast on the same synthetic mixed batches: half control episodes (a 39-d
+run fwd + bwd on CPU under ``--precision`` (default auto: bf16 autocast where the CPU runs bf16 natively, AMX or
+AVX512-BF16, else fp32) on the same synthetic mixed batches: half control episodes (a 39-d
 continuous observation with 4-d continuous actions, and a BabyAI-like 7x7x3 grid with one discrete action),
 half text documents. Gato projects only the positions whose next token is a loss target (§2.3) to the
 vocabulary; the plain decoder projects every position and takes the cross-entropy over all of them.
@@ -12,8 +13,8 @@ Tokens/s use the median step time; steps of the two models alternate so that loa
 on a shared machine affects both alike. The last stdout line is one JSON object with the figures and
 machine info.
 
-MFU (model FLOPs utilization) is the trunk's FLOPs per second divided by the best bf16 matmul rate measured
-in the same run (``_machine.matmul_peak_gflops``). Trunk FLOPs per token, fwd + bwd, follow the PaLM
+MFU (model FLOPs utilization) is the trunk's FLOPs per second divided by the best matmul rate in that
+precision measured in the same run (``_machine.matmul_peak_gflops``). Trunk FLOPs per token, fwd + bwd, follow the PaLM
 appendix B count: ``6 N + 12 L H Q T`` with N the transformer blocks' parameters (embeddings, patch stem
 and output projection excluded), L layers, H heads of size Q, T the sequence length.
 """
@@ -29,7 +30,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from _machine import machine_info, matmul_peak_gflops
+from _machine import bench_precision, machine_info, matmul_peak_gflops
 
 from gato.model import GatoModel, get_preset
 from gato.model.modeling_gato import Block
@@ -104,7 +105,9 @@ def main() -> None:
     p.add_argument("--seq-len", type=int, default=1024)
     p.add_argument("--seconds", type=float, default=50.0, help="timed seconds, both models interleaved")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
     args = p.parse_args()
+    precision, precision_why = bench_precision(args.precision, "cpu")
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -115,7 +118,7 @@ def main() -> None:
 
     def step(model, loss_of):
         def run(batch):
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
                 loss = loss_of(model, batch)
             loss.backward()
             model.zero_grad(set_to_none=True)
@@ -131,7 +134,7 @@ def main() -> None:
     tokens = args.batch_size * args.seq_len
     trunk_params = sum(p.numel() for p in gato.blocks.parameters())
     flops_per_token = 6 * trunk_params + 12 * config.n_layer * config.n_head * config.head_dim * args.seq_len
-    peak = matmul_peak_gflops("bfloat16")
+    peak = matmul_peak_gflops("bfloat16" if precision == "bf16" else "float32")
     mfu = flops_per_token * tokens / gato_s / (peak * 1e9)
     target_frac = float(np.mean([b["loss_mask"][:, 1:].float().mean() for b in batches]))
     result = {
@@ -140,25 +143,27 @@ def main() -> None:
         "params": gato.num_parameters(),
         "batch_size": args.batch_size,
         "seq_len": args.seq_len,
+        "precision": precision,
+        "precision_reason": precision_why,
         "target_fraction": round(target_frac, 4),
         "gato_tokens_per_s": round(tokens / gato_s, 1),
         "plain_full_logits_tokens_per_s": round(tokens / plain_s, 1),
         "speedup": round(plain_s / gato_s, 3),
         "trunk_params": trunk_params,
         "trunk_flops_per_token": flops_per_token,
-        "bf16_matmul_peak_gflops": round(peak, 1),
+        f"{precision}_matmul_peak_gflops": round(peak, 1),
         "mfu": round(mfu, 4),
         "timed_steps": len(times["gato"]),
         "step_seconds": {k: [round(x, 3) for x in v] for k, v in times.items()},
         "machine": machine_info(),
     }
     print(
-        f"{args.preset} fwd+bwd bf16, batch {args.batch_size} x {args.seq_len}, {target_frac:.0%} targets: "
+        f"{args.preset} fwd+bwd {precision}, batch {args.batch_size} x {args.seq_len}, {target_frac:.0%} targets: "
         f"gato (target-only logits) {result['gato_tokens_per_s']:.0f} tok/s, plain full-logits decoder "
         f"{result['plain_full_logits_tokens_per_s']:.0f} tok/s, ratio {result['speedup']:.2f}x"
     )
     print(
-        f"MFU {mfu:.1%}: trunk {flops_per_token * tokens / gato_s / 1e9:.1f} GFLOP/s against a measured bf16 "
+        f"MFU {mfu:.1%}: trunk {flops_per_token * tokens / gato_s / 1e9:.1f} GFLOP/s against a measured {precision} "
         f"matmul peak of {peak:.0f} GFLOP/s"
     )
     print(json.dumps(result))

@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 import torch
-from _machine import machine_info
+from _machine import bench_precision, machine_info
 
 from gato.data.store import find_task_dirs, read_card
 from gato.train.config import TrainConfig
@@ -124,12 +124,14 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=150)
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--seq-len", type=int, default=128)
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"))
+    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"),
+                   help="training precision; auto: bf16 where the hardware runs it natively, else fp32")  # fmt: skip
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on shared cores)")
     p.add_argument("--max-examples", type=int, default=100, help="held-out windows / images per task")
     p.add_argument("--generalist", default=None, help="evaluate this existing run as the generalist")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
+    args.precision, precision_why = bench_precision(args.precision, "auto")  # TrainConfig's --device auto
     torch.set_num_threads(args.threads)
     t_start = time.perf_counter()
     out = Path(args.out)
@@ -176,6 +178,7 @@ def main() -> None:
         print("warning: the runs' token budgets differ")
     summary = {"bench": "vl_baselines", "preset": args.preset, "same_token_budget": same, "ratios": ratios,
                "runs": runs, "max_examples": args.max_examples, "seed": args.seed, "data": data,
+               "precision": args.precision, "precision_reason": precision_why,
                "total_s": round(time.perf_counter() - t_start, 1), "machine": machine_info()}  # fmt: skip
     print(json.dumps(summary))
 

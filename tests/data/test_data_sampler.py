@@ -175,3 +175,27 @@ def test_corrupted_shard_reported_by_sampler(tmp_path):
     with pytest.warns(UserWarning, match=shard.name):
         s = MixtureSampler([d], seq_len=32, batch_size=2, seed=0)
     assert [e[1] for e in s.load_errors] == [shard.name] and s.stats()["a/x"]["sequences"] == 6
+
+
+def test_observation_text_targets_can_be_dropped_keeping_documents_and_actions(tmp_path):
+    _text_task(tmp_path)
+    on = MixtureSampler([str(tmp_path)], seq_len=64, batch_size=16, seed=0, text_vocab_size=4000)
+    off = MixtureSampler([str(tmp_path)], seq_len=64, batch_size=16, seed=0, text_tokenizer=on.text_tokenizer,
+                         obs_text_targets=False)  # fmt: skip
+    words = [t.task_id for t in on.tasks].index("g/words")
+    ep = on.tasks[words].sequences[0]
+    obs_text = (ep.kind == C.KIND_TEXT) & (ep.timestep >= 0)
+    assert ep.loss_mask[obs_text].all() and obs_text.any()
+    for i in range(3):
+        a, b = on.batch(i), off.batch(i)
+        assert torch_equal(a["tokens"], b["tokens"])
+        text = a["kind"] == C.KIND_TEXT
+        is_doc = (a["domain"] == on.domains.index("text"))[:, None].expand_as(text)
+        assert torch_equal(a["loss_mask"] & ~text, b["loss_mask"] & ~text)  # actions keep their targets
+        assert torch_equal(a["loss_mask"] & text & is_doc, b["loss_mask"] & text & is_doc)  # documents too
+        assert not (b["loss_mask"] & text & ~is_doc).any() and (a["loss_mask"] & text & ~is_doc).any()
+    assert on.tasks[words].sequences[0].loss_mask[obs_text].all()  # the stored episode is untouched
+
+
+def torch_equal(a, b) -> bool:
+    return bool((a == b).all())

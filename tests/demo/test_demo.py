@@ -4,8 +4,9 @@ import json
 
 import pytest
 
-from gato.demo.pipeline import DemoConfig, mean_step_seconds, run_demo, validate
+from gato.demo.pipeline import DemoConfig, run_demo, validate
 from gato.train.checkpoint import latest_checkpoint
+from gato.utils.precision import resolve_precision
 
 
 def test_short_demo_end_to_end(tmp_path):
@@ -22,14 +23,17 @@ def test_short_demo_end_to_end(tmp_path):
     info = json.loads((out / "eval" / "eval_info.json").read_text())
     assert set(info["tasks"]) == set(cfg.tasks)
     assert all(t["normalized_score"] is not None for t in info["tasks"].values())
+    precision = resolve_precision("auto", "cpu")[0]  # the demo resolves auto once and passes the result on
+    assert info["config"]["precision"] == precision and f"Evaluation precision: {precision}" in text
     steps = [json.loads(line)["step"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
     assert steps == sorted(set(steps))  # the resumed half continues the first, no repeated steps
     latest = latest_checkpoint(out / "run")
     assert latest is not None and latest.name == f"checkpoint-{steps[-1]}"
-    assert len(list((out / "run").glob("checkpoint-*"))) >= 3  # timed warm-up, then one per half at least
-    assert steps[-1] > 20  # trained past the debug preset's 20 timed warm-up steps
-    assert {"collect", "train (warm-up, timed)", "train (resumed, first half)", "train (resumed, second half)",
-            "evaluate"} <= set(cfg.timings)  # fmt: skip
+    assert len(list((out / "run").glob("checkpoint-*"))) >= 2  # one per half at least
+    assert steps[-1] > 20  # trained past the debug preset's 20 warm-up steps
+    assert {"collect", "train (first half)", "train (resumed, second half)", "evaluate"} <= set(cfg.timings)
+    lrs = [json.loads(line)["lr"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert lrs[-1] < 0.2 * max(lrs)  # the time schedule ends near its floor (a tenth of the peak)
     assert "## Per domain" in text and "control" in text
     assert "| task | episodes | mean length |" in text  # the per-task table `gato eval-merge --markdown` prints
     assert (out / "training_loss.png").stat().st_size > 0 and "![training loss](training_loss.png)" in text
@@ -48,6 +52,7 @@ def test_short_demo_end_to_end(tmp_path):
         ({"eval_episodes": -1}, "--eval-episodes -1: must be >= 0"),
         ({"tasks": ("control/NoSuch-v0",)}, "matches no task"),
         ({"minutes": 0}, "--minutes 0: must be > 0"),
+        ({"precision": "fp16"}, "--precision 'fp16': must be 'auto', 'bf16' or 'fp32'"),
     ],
 )
 def test_bad_demo_settings_fail_before_collection(change, message, tmp_path):
@@ -64,16 +69,3 @@ def test_fresh_deletes_only_a_demo_directory(tmp_path):
     with pytest.raises(ValueError, match=r"--fresh would delete .* holds more than a demo \(notes.txt\)"):
         validate(DemoConfig(out=str(tmp_path), fresh=True))
     assert (tmp_path / "notes.txt").read_text() == "mine"
-
-
-def test_step_time_is_the_mean_window_duration():
-    """Session 9's 6-step calibration rates: the old median-rate estimate (1.52 s/step) hid the 850 tok/s step;
-    the mean of the step durations counts it, as the training budget will. The first row (start-up) is skipped."""
-    rates = [473, 8513, 7034, 850, 1809, 5389]
-    rows = [{"step": 5 * (i + 1), "tokens_per_s": r} for i, r in enumerate(rates)]
-    step_s = mean_step_seconds(rows, 8192)
-    assert step_s == pytest.approx(8192 * sum(1 / r for r in rates[1:]) / 5)
-    assert step_s > 8192 / sorted(rates[1:])[2]  # above the median-rate estimate
-    assert mean_step_seconds(rows[:1], 8192) == pytest.approx(8192 / 473)  # too few rows: use what there is
-    with pytest.raises(ValueError, match="no steps"):
-        mean_step_seconds([], 8192)

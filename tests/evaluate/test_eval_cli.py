@@ -138,7 +138,7 @@ def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_p
     assert len((part / "episodes.jsonl").read_text().splitlines()) == 2 + 4  # the cut line was dropped
     assert main([*common, "--out", str(part)]) == 0  # all done: nothing runs
     assert "4 of 4 episodes done" in capsys.readouterr().out
-    with pytest.raises(ValueError, match=r"different evaluation \(seed: 0 there, 7 now\)"):
+    with pytest.raises(ValueError, match=r"different evaluation \(seed: 2000000000 there, 7 now\)"):
         main([*common, "--out", str(part), "--seed", "7"])
     # a run stopped during its reference rollouts keeps the ones that finished
     early = tmp_path / "early"
@@ -213,3 +213,71 @@ def test_a_journal_of_the_older_key_still_resumes(toy_provider, checkpoint, tmp_
     capsys.readouterr()
     assert main(args) == 0
     assert "2 of 2 episodes done" in capsys.readouterr().out
+
+
+def test_default_eval_seeds_are_disjoint_from_collection_seeds(capsys):
+    from gato.cli import build_parser
+    from gato.data.collect import RANDOM_SEED_OFFSET
+    from gato.evaluate.runner import REFERENCE_SEED_OFFSET
+    from gato.evaluate.suite import SuiteConfig
+    from gato.finetune.evaluation import TaskEvaluator
+    from gato.finetune.runner import FinetuneConfig
+    from gato.utils.seeds import EVAL_SEED_BASE
+
+    parser = build_parser()
+    assert parser.parse_args(["collect", "toy/Match-v0", "--episodes", "1", "--out", "o"]).seed == 0
+    assert parser.parse_args(["eval", "--checkpoint", "c", "--tasks", "t", "--out", "o"]).seed == EVAL_SEED_BASE
+    assert SuiteConfig(checkpoint="c", tasks=["t"], episodes=1, out="o").seed == EVAL_SEED_BASE
+    assert parser.parse_args(["finetune"]).eval_seed == EVAL_SEED_BASE
+    assert FinetuneConfig(checkpoint="c", task="t", data="d", episodes=1, out="o").eval_seed == EVAL_SEED_BASE
+    assert TaskEvaluator.__init__.__kwdefaults__["seed"] == EVAL_SEED_BASE
+    # collection with its default base: expert episodes 0 + i, random episodes 1e9 + j (j < 1e9)
+    assert EVAL_SEED_BASE >= 2 * RANDOM_SEED_OFFSET
+    # evaluation episodes and their reference rollouts stay inside int32 for 10^8 episodes
+    assert EVAL_SEED_BASE + REFERENCE_SEED_OFFSET + 10**8 < 2**31 - 1
+    assert EVAL_SEED_BASE % 2 == 0  # parity kept: toy/Hang-v0 and friends hang on odd seeds as before
+    with pytest.raises(SystemExit):
+        parser.parse_args(["eval", "--help"])
+    assert str(EVAL_SEED_BASE) in capsys.readouterr().out  # the default is visible in gato eval --help
+
+
+def test_eval_records_its_seed_and_precision_and_warns_on_collection_seeds(toy_provider, checkpoint, tmp_path, capsys):
+    from gato.data.collect import collect_task
+    from gato.utils.precision import resolve_precision
+    from gato.utils.seeds import EVAL_SEED_BASE
+
+    data = tmp_path / "data"
+    collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)  # seeds 0 + i
+    common = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--batch", "2",
+              "--data", str(data), "--max-context", "64"]  # fmt: skip
+    capsys.readouterr()
+    assert main([*common, "--out", str(tmp_path / "default")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    precision, why = resolve_precision("auto", "cpu")
+    assert lines[0] == f"gato eval: precision: {precision} ({why})"  # the first line says which and why
+    assert not any("warning" in ln for ln in lines)
+    info = json.loads((tmp_path / "default" / "eval_info.json").read_text())
+    assert info["config"]["seed"] == EVAL_SEED_BASE and "seed + i" in info["config"]["seed_rule"]
+    assert info["config"]["precision"] == precision and info["config"]["precision_reason"] == why
+    journal = (tmp_path / "default" / "episodes.jsonl").read_text().splitlines()
+    seeds = [json.loads(ln)["episode"]["seed"] for ln in journal if '"episode"' in ln]
+    assert sorted(seeds) == [EVAL_SEED_BASE, EVAL_SEED_BASE + 1]
+    # the journal key holds the resolved precision: naming it resumes the same evaluation
+    assert main([*common, "--out", str(tmp_path / "default"), "--precision", precision]) == 0
+    assert "2 of 2 episodes done" in capsys.readouterr().out
+    # an explicit --seed equal to the card's collection base replays the training episodes' initial states
+    assert main([*common, "--out", str(tmp_path / "replay"), "--seed", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "warning: evaluation seeds 0 + i meet the collection seeds of toy/Match-v0" in out
+    assert "replays the training episodes' initial states" in out
+    assert json.loads((tmp_path / "replay" / "eval_info.json").read_text())["config"]["seed"] == 0
+
+
+def test_collection_overlap_covers_the_stored_and_failed_expert_episodes():
+    from gato.utils.seeds import collection_overlap
+
+    card = {"task": "t", "episodes": 10, "failures": {"count": 2}, "seeds": {"base": 100}}
+    assert collection_overlap(100, 1, card) and collection_overlap(111, 5, card)  # 100..111 were tried
+    assert collection_overlap(90, 11, card) and not collection_overlap(90, 10, card)
+    assert not collection_overlap(112, 5, card) and not collection_overlap(2_000_000_000, 50, card)
+    assert collection_overlap(0, 50, {"seeds": {}}) is None and collection_overlap(0, 50, {}) is None

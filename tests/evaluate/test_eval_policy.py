@@ -217,3 +217,16 @@ def test_near_full_steps_beside_long_actions_fit_the_cache(debug_model):
         p.step({1: np.zeros(62, np.float32), 2: np.zeros(4, np.float32)})
     assert p.step({}) == {}
     assert _reference(debug_model, p) < 1e-4
+
+
+def test_auto_precision_resolves_on_the_models_device(debug_model, monkeypatch):
+    import gato.utils.precision as precision_mod
+
+    spec = TimestepSpec(OBS, ACT)
+    for flags, want in ((frozenset({"avx2"}), "fp32"), (frozenset({"avx2", "amx_bf16"}), "bf16")):
+        monkeypatch.setattr(precision_mod, "read_cpu_info", lambda flags=flags: ("CPU", flags))
+        policy = GatoPolicy(debug_model, spec, max_context=64, precision="auto")
+        assert policy.precision == want and (policy._cache_dtype is torch.bfloat16) == (want == "bf16")
+    assert GatoPolicy(debug_model, spec, max_context=64).precision == "fp32"  # the library default: exact
+    with pytest.raises(ValueError, match="must be 'auto', 'fp32' or 'bf16'"):
+        GatoPolicy(debug_model, spec, max_context=64, precision="fp16")

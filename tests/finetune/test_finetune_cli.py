@@ -10,6 +10,8 @@ from safetensors.torch import load_file
 
 from gato.cli import main
 from gato.finetune.smoothing import moving_average
+from gato.utils.precision import resolve_precision
+from gato.utils.seeds import EVAL_SEED_BASE
 
 ARGS = ["--task", "ftoy/Pick-v0", "--episodes", "3", "--steps", "4", "--eval-every", "2", "--eval-episodes", "2",
         "--batch-size", "2", "--seq-len", "64", "--seed", "1"]  # fmt: skip
@@ -26,12 +28,16 @@ def test_finetune_pretrained_and_scratch_then_plot(toy_provider, toy_data, pretr
     assert r["init"] == "pretrained" and r["protocol"]["heldout_verified"] is True
     assert r["train"]["lr"] == 1e-5 and r["train"]["optimizer"].startswith("Adam")
     assert len(r["subset"]["episode_indices"]) == 3 and r["score_key"] == "normalized_score"
-    assert [e["step"] for e in r["evals"]] == [2, 4] and [e["seed"] for e in r["evals"]] == [0, 2]
+    assert [e["step"] for e in r["evals"]] == [2, 4]
+    assert [e["seed"] for e in r["evals"]] == [EVAL_SEED_BASE, EVAL_SEED_BASE + 2]  # apart from collection's seeds
+    precision, why = resolve_precision("auto", "auto")
+    assert capsys.readouterr().out.splitlines()[0] == f"gato finetune: precision: {precision} ({why})"
     assert all(e["episodes"] == 2 for e in r["evals"])
     assert r["final_score"] == pytest.approx(moving_average([e["score"] for e in r["evals"]]).max())
     ckpt = out / "train" / "checkpoint-4"
     state = json.loads((ckpt / "trainer_state.json").read_text())["train_config"]
     assert state["finetune"] and state["dropout"] == 0.1 and state["init_from"] == str(pretrained)
+    assert state["precision"] == r["train"]["precision"] == r["config"]["precision"] == precision  # resolved once
     tuned, base = _weights(ckpt), _weights(pretrained)
     moved = max((tuned[k].float() - base[k].float()).abs().max().item() for k in base)
     assert 0 < moved < 1e-3  # four Adam steps at lr 1e-5

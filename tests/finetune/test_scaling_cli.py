@@ -8,6 +8,8 @@ import pytest
 
 from gato.cli import main
 from gato.finetune.scaling import ScalingConfig, plan
+from gato.utils.precision import resolve_precision
+from gato.utils.seeds import EVAL_SEED_BASE
 
 
 def test_plan_matches_tokens_and_rejects_bad_requests():
@@ -22,6 +24,8 @@ def test_plan_matches_tokens_and_rejects_bad_requests():
         plan(ScalingConfig(presets=["tiny", "tiny"], tokens=10**6, data=[], out=""))
     with pytest.raises(ValueError, match="unknown preset"):
         plan(ScalingConfig(presets=["huge"], tokens=10**6, data=[], out=""))
+    with pytest.raises(ValueError, match="--precision 'fp16': must be 'auto', 'bf16' or 'fp32'"):
+        plan(ScalingConfig(presets=["tiny"], tokens=10**6, data=[], out="", precision="fp16"))
 
 
 def test_scaling_end_to_end(toy_provider, toy_data, tmp_path):
@@ -32,6 +36,10 @@ def test_scaling_end_to_end(toy_provider, toy_data, tmp_path):
     assert main(args) == 0
     s = json.loads((out / "scaling.json").read_text())
     assert s["eval_tasks"] == ["ftoy/Pick-v0"]
+    assert s["eval_seed"] == EVAL_SEED_BASE  # + --seed 0: apart from the collection seeds
+    assert s["config"]["precision"] == resolve_precision("auto", "auto")[0]  # resolved, never "auto"
+    state = json.loads(next((out / "debug").glob("checkpoint-*/trainer_state.json")).read_text())
+    assert state["train_config"]["precision"] == s["config"]["precision"]
     for p, params in (("debug", 1_139_456), ("tiny", 5_469_088)):
         v = s["presets"][p]
         assert v["steps"] == 4 and v["params"] == params

@@ -153,3 +153,31 @@ def test_metrics_jsonl_and_tensorboard(tmp_path):
         assert {"step", "loss", "tokens_per_s", "lr", "mfu", "loss/text", "loss/action", "grad_norm"} <= r.keys()
         assert {"loss/domain/control/discrete", "loss/domain/control/image", "loss/domain/text"} <= r.keys()
     assert list((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_model_options_are_saved_in_config_and_unset_ones_keep_the_preset(tmp_path):
+    train(_cfg(tmp_path / "a", steps=2, value_embedding=True, kind_embedding=True, label_sigma=4.0), _sampler())
+    c = GatoModel.from_pretrained(tmp_path / "a" / "checkpoint-2").config
+    assert c.value_embedding and c.kind_embedding and c.continuous_label_sigma == 4.0
+    train(_cfg(tmp_path / "b", steps=2), _sampler())
+    c = GatoModel.from_pretrained(tmp_path / "b" / "checkpoint-2").config
+    p = get_preset("debug")
+    assert (c.value_embedding, c.kind_embedding, c.zero_action_inputs) == (
+        p.value_embedding, p.kind_embedding, p.zero_action_inputs)  # fmt: skip
+
+
+def test_model_option_flags_parse_both_ways():
+    import argparse
+
+    from gato.train.config import add_arguments, from_args
+
+    ap = argparse.ArgumentParser()
+    add_arguments(ap)
+    on = from_args(ap.parse_args(["--out", "r", "--value-embedding", "--no-zero-action-inputs", "--label-sigma", "8",
+                                  "--no-obs-text-targets", "--schedule", "time", "--max-minutes", "1"]))  # fmt: skip
+    assert on.value_embedding is True and on.zero_action_inputs is False and on.label_sigma == 8.0
+    assert on.obs_text_targets is False and on.schedule == "time"
+    unset = from_args(ap.parse_args(["--out", "r"]))
+    assert unset.value_embedding is None and unset.zero_action_inputs is None and unset.obs_text_targets is None
+    with pytest.raises(ValueError, match="--label-sigma"):
+        TrainConfig(out="r", preset="debug", label_sigma=-1.0).resolved()

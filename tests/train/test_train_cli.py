@@ -25,7 +25,7 @@ def test_cli_parses_into_typed_config():
     assert cfg.data == ("d1", "d2") and cfg.steps == 7 and cfg.resume and cfg.seed == 3
     assert (cfg.batch_size, cfg.seq_len, cfg.lr, cfg.save_every, cfg.log_every) == (4, 256, 3e-4, 2, 1)
     assert cfg.tokenizer == "tok.model" and cfg.init_from == "ck" and cfg.finetune and cfg.zero_action_inputs
-    assert not cfg.progress and cfg.precision == "bf16"
+    assert not cfg.progress and cfg.precision == "auto"
 
 
 def test_unknown_preset_is_a_clear_error(tmp_path, capsys):
@@ -98,3 +98,22 @@ def test_a_preset_that_contradicts_init_from_is_refused(tmp_path, capsys):
     assert main([*args, "--preset", "tiny"]) == 2
     assert "--preset tiny conflicts with --init-from" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_auto_precision_is_resolved_once_printed_first_and_recorded(tmp_path, capsys, monkeypatch):
+    import json
+
+    from gato_synthetic import SyntheticSampler
+
+    import gato.utils.precision as precision_mod
+    from gato.train import train
+
+    monkeypatch.setattr(precision_mod, "read_cpu_info", lambda: ("AMD EPYC", frozenset({"avx2"})))
+    cfg = TrainConfig(out=str(tmp_path), preset="debug", steps=1, seq_len=32, batch_size=2, device="cpu",
+                      save_every=1, log_every=1, progress=False)  # fmt: skip
+    assert cfg.precision == "auto"
+    train(cfg, SyntheticSampler(seq_len=32, batch_size=2, seed=0))
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == "gato train: precision: fp32 (auto: CPU 'AMD EPYC' has no AMX or AVX512-BF16)"
+    state = json.loads((tmp_path / "checkpoint-1" / "trainer_state.json").read_text())
+    assert state["train_config"]["precision"] == "fp32"  # the resolved value, never "auto"

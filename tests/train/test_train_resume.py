@@ -24,7 +24,7 @@ class CrashingSampler(SyntheticSampler):
 
 def _cfg(out, **kw):
     base = dict(preset="debug", steps=40, seq_len=64, batch_size=2, save_every=20, log_every=1, progress=False)
-    base.update(dropout=0.1, stochastic_depth=0.1)
+    base.update(dropout=0.1, stochastic_depth=0.1, precision="bf16")  # forced: auto picks fp32 on an AVX2 CPU
     return TrainConfig(out=str(out), **{**base, **kw})
 
 

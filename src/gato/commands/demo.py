@@ -17,6 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-episodes", type=int, default=0, help="evaluation episodes per task (0: scaled)")
     parser.add_argument("--text-sources", default="shakespeare,python-docs,python-code", help="text corpora")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"),
+                        help="auto (default): bf16 where the hardware runs it natively, else fp32")  # fmt: skip
     parser.add_argument("--fresh", action="store_true", help="delete a previous demo directory first")
 
 
@@ -26,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = DemoConfig(
         out=args.out, minutes=args.minutes, preset=args.preset, tasks=tuple(args.tasks or DEFAULT_TASKS),
         episodes=args.episodes, eval_episodes=args.eval_episodes, seed=args.seed, fresh=args.fresh,
-        text_sources=args.text_sources,
+        text_sources=args.text_sources, precision=args.precision,
     )  # fmt: skip
     run_demo(cfg)
     return 0

@@ -14,13 +14,18 @@ HELP = "evaluate a checkpoint on control tasks: batched rollouts, expert-normali
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.utils.precision import PRECISIONS
+    from gato.utils.seeds import EVAL_SEED_BASE
+
     a = parser.add_argument
     a("--checkpoint", required=True, help="checkpoint directory (model.safetensors) or a training run directory")
     a("--tasks", nargs="+", required=True, help="task ids, globs ('babyai/*') or 'all'")
     a("--episodes", type=int, default=50, help="episodes per task (the paper uses 50)")
     a("--out", required=True, help="output directory for eval_info.json, figure5.png and videos/")
     a("--batch", type=int, default=16, help="environments stepped at once (one batched forward per token)")
-    a("--seed", type=int, default=0, help="episode i of a task uses environment seed SEED + i")
+    a("--seed", type=int, default=EVAL_SEED_BASE,
+      help=f"episode i of a task uses environment seed SEED + i (default: {EVAL_SEED_BASE}, apart from the seeds "
+           "gato collect trained on: 0 + i by default)")  # fmt: skip
     a("--data", default=None, help="dataset directory: prompts (kept demonstrations) and card.json returns")
     a("--temperature", type=float, default=0.0, help="0 = greedy; > 0 samples within each action token's range")
     a("--parallel-actions", nargs="*", default=None, metavar="PATTERN",
@@ -42,9 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--device", default="cpu", help="torch device of the model")
     a(
         "--precision",
-        choices=("bf16", "fp32"),
-        default="bf16",
-        help="bf16: forwards under bf16 autocast (as in training) with bf16 KV caches; fp32: exact reference",
+        choices=PRECISIONS,
+        default="auto",
+        help="auto (default): bf16 where the device runs it natively (CUDA, or a CPU with AMX or AVX512-BF16), "
+        "else fp32; bf16: forwards under bf16 autocast (as in training) with bf16 KV caches; fp32: exact reference",
     )
 
 

@@ -24,6 +24,9 @@ HELP = "few-shot fine-tuning on a held-out task (appendix E); 'plot' draws score
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.utils.precision import PRECISIONS
+    from gato.utils.seeds import EVAL_SEED_BASE
+
     a = parser.add_argument
     a("--checkpoint", help="pretrained checkpoint dir (model.safetensors) or a training run dir")
     a("--task", help="task id to fine-tune on (held out from the checkpoint's pretraining)")
@@ -34,7 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--eval-every", type=int, default=100, help="evaluate every K steps (appendix E: 100)")
     a("--eval-episodes", type=int, default=10, help="rollouts averaged per evaluation (appendix E: 10)")
     a("--eval-batch", type=int, default=None, help="environments stepped at once (default: min(16, eval episodes))")
-    a("--eval-seed", type=int, default=0, help="evaluation k uses episode seeds EVAL_SEED + k * E + i")
+    a("--eval-seed", type=int, default=EVAL_SEED_BASE,
+      help=f"evaluation k uses episode seeds EVAL_SEED + k * E + i (default: {EVAL_SEED_BASE}, apart from the "
+           "collection seeds)")  # fmt: skip
     a("--from-scratch", action="store_true", help="same architecture from random init (higher constant lr)")
     a("--seed", type=int, default=0, help="cascade series (appendix E uses 3: 0, 1, 2) and training seed")
     a("--batch-size", type=int, default=None, help="sequences per step (default: 64 on GPU, the preset's on CPU)")
@@ -45,7 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--window", type=int, default=5, help="moving-average window over evaluations (appendix E: 5)")
     a("--tokenizer", default=None, help="SentencePiece model for text observations (default: the checkpoint's)")
     a("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    a("--precision", default="bf16", choices=("bf16", "fp32"))
+    a("--precision", default="auto", choices=PRECISIONS,
+      help="auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
+           "else fp32")  # fmt: skip
     a("--allow-seen-task", action="store_true", help="skip the check that the checkpoint never trained on --task")
     a("--num-threads", type=int, default=0, help="torch CPU threads (0: PyTorch's default)")
     sub = parser.add_subparsers(dest="finetune_action", metavar="{plot,heldout-dirs}")

@@ -20,6 +20,9 @@ HELP = "train several presets for the same tokens; loss and normalized score vs 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.utils.precision import PRECISIONS
+    from gato.utils.seeds import EVAL_SEED_BASE
+
     a = parser.add_argument
     a("--presets", nargs="+", required=True, help="model presets, e.g. tiny small (or gato-79m gato-364m gato-1.18b)")
     a("--tokens", type=int, required=True, help="training tokens per preset (steps = tokens / (batch x seq_len))")
@@ -36,9 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     a("--eval-episodes", type=int, default=5, help="rollouts per task per checkpoint")
     a("--eval-batch", type=int, default=16, help="environments stepped at once")
-    a("--seed", type=int, default=0, help="training seed and evaluation episode seeds")
+    a("--seed", type=int, default=0,
+      help=f"training seed; evaluation episode i uses env seed {EVAL_SEED_BASE} + SEED + i (apart from the "
+           "collection seeds)")  # fmt: skip
     a("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    a("--precision", default="bf16", choices=("bf16", "fp32"))
+    a("--precision", default="auto", choices=PRECISIONS,
+      help="auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
+           "else fp32")  # fmt: skip
     a("--tokenizer", default=None, help="SentencePiece model for text data (default: trained by the sampler)")
     a("--num-threads", type=int, default=0, help="torch CPU threads per process (0: PyTorch's default)")
     a("--progress", action=argparse.BooleanOptionalAction, default=True, help="tqdm progress bars")

@@ -24,7 +24,10 @@ independent streams):
    start mid-timestep). Text streams start anywhere.
 
 ``train`` goes to :func:`collate` (patch positions sampled from their intervals, else interval means,
-appendix C.3). Prompt tokens keep their loss masks (actions and text are targets in the prompt too). Every task is
+appendix C.3). Prompt tokens keep their loss masks (actions and text are targets in the prompt too).
+``obs_text_targets=False`` removes textual observations (BabyAI's mission) from the targets, leaving actions
+(the paper's mask is "from text or from the logged action"; which reading acts better is measured in
+``docs/design.md``). Every task is
 tokenized once at construction (``TimestepSpec.tokenize_episode``, vectorized over time). New dataset kinds
 plug in through :mod:`gato.data.formats`. If ``text_tokenizer`` is None and any task has text, a SentencePiece
 model is trained on the data's text (sorted unique strings, so every rank trains the same one); the trainer
@@ -35,13 +38,14 @@ from __future__ import annotations
 
 import re
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from gato.data.formats import TaskData, get_format, load_episode_task
 from gato.data.store import find_task_dirs, read_card
+from gato.tokenizers.constants import KIND_TEXT
 from gato.tokenizers.sequence import TokenSequence, collate
 
 PROMPT_MAX_FRACTION = 0.5
@@ -113,6 +117,7 @@ class MixtureSampler:
         prompt_prob: float = 0.25,
         domain_weights: dict[str, float] | None = None,
         text_vocab_size: int = 4000,
+        obs_text_targets: bool = True,
     ):
         if seq_len < 2 or batch_size < 1:
             raise ValueError(f"seq_len={seq_len} must be >= 2 and batch_size={batch_size} >= 1")
@@ -124,6 +129,7 @@ class MixtureSampler:
             data_dirs = [data_dirs]
         self.seq_len, self.batch_size, self.seed = int(seq_len), int(batch_size), int(seed)
         self.rank, self.world_size, self.train, self.prompt_prob = int(rank), int(world_size), bool(train), prompt_prob
+        self.obs_text_targets = bool(obs_text_targets)
         dirs = find_task_dirs(data_dirs)
         cards = [read_card(d) for d in dirs]
         formats = [get_format(c, d) for c, d in zip(cards, dirs)]
@@ -211,11 +217,15 @@ class MixtureSampler:
 
     def build(self, plan: SequencePlan) -> TokenSequence:
         task = self.tasks[plan.task]
-        window = task.sequences[plan.episode][plan.start : plan.start + plan.length]
-        if plan.prompt_kind is None:
-            return window
-        p = task.sequences[plan.prompt_episode][plan.prompt_start : plan.prompt_start + plan.prompt_length]
-        return TokenSequence.concat([p, window])
+        seq = task.sequences[plan.episode][plan.start : plan.start + plan.length]
+        if plan.prompt_kind is not None:
+            p = task.sequences[plan.prompt_episode][plan.prompt_start : plan.prompt_start + plan.prompt_length]
+            seq = TokenSequence.concat([p, seq])
+        if not self.obs_text_targets:  # textual observations stay inputs only; text documents keep their targets
+            drop = (seq.kind == KIND_TEXT) & (seq.timestep >= 0)
+            if drop.any():
+                seq = replace(seq, loss_mask=seq.loss_mask & ~drop)  # a new array: the stored episode is shared
+        return seq
 
     def batch(self, i: int) -> dict:
         """Batch ``i`` (pure function of ``(seed, rank, i)``); does not move the cursor."""

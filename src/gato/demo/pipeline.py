@@ -1,10 +1,10 @@
 """The demo pipeline (what ``make demo`` runs): collect → train → resume → evaluate → report.
 
 Every stage is the public CLI (``gato collect``, ``gato train``, ``gato eval``) called in-process, so the
-demo exercises exactly what a user types. The time budget (``--minutes``) is split across stages; the
-number of training steps is *measured*, not assumed: the preset's learning-rate warm-up steps are timed on this
-machine, and the step count that fits the training share of the budget follows from them. Training then
-resumes twice (two halves), so every demo run also proves resumption.
+demo exercises exactly what a user types. The time budget (``--minutes``) is split across stages. Training
+runs on the clock (``--schedule time``): its cosine spans the training share of the budget, so it ends at the
+learning-rate floor however fast this machine turns out to be; it stops half-way and resumes, so every demo run
+also proves resumption.
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ class DemoConfig:
     """text corpora of the vision-language stage (see gato.vl.corpus)"""
     seed: int = 0
     """seed of collection, training and evaluation"""
+    precision: str = "auto"
+    """--precision of training and evaluation (auto: bf16 where the hardware runs it natively, else fp32)"""
     fresh: bool = False
     """delete a previous demo directory first (otherwise collection and training resume)"""
     timings: dict = field(default_factory=dict)
@@ -82,21 +84,11 @@ def _metrics(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
 
 
+TRAIN_SHARE = 0.55
+"""Fraction of the budget left after collection that training takes; evaluation and the report get the rest."""
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
 """What a demo directory holds (``calibration``: written by demos before session 9): ``--fresh`` deletes a
 directory only when it holds nothing else."""
-
-
-def mean_step_seconds(rows: list[dict], tokens_per_step: int, *, skip: int = 1) -> float:
-    """Mean seconds per step of a run's logged rows, skipping ``skip`` rows (the first holds one-off start-up).
-
-    Each row's ``tokens_per_s`` covers the steps since the previous row, so each row gives one window's step
-    duration (tokens / rate); their mean, not the median rate, because the budget pays for slow steps too.
-    """
-    rows = rows[skip:] or rows
-    if not rows:
-        raise ValueError("the timed warm-up logged no steps")
-    return sum(tokens_per_step / max(r["tokens_per_s"], 1e-9) for r in rows) / len(rows)
 
 
 def validate(cfg: DemoConfig) -> None:
@@ -104,6 +96,7 @@ def validate(cfg: DemoConfig) -> None:
     from gato.data.registry import resolve_patterns
     from gato.train.config import PRESET_DEFAULTS
     from gato.utils.checks import require
+    from gato.utils.precision import PRECISIONS
     from gato.vl.corpus import parse_sources
 
     require([
@@ -111,6 +104,7 @@ def validate(cfg: DemoConfig) -> None:
         ("--preset", cfg.preset, cfg.preset in PRESET_DEFAULTS, f"one of {', '.join(PRESET_DEFAULTS)}"),
         ("--episodes", cfg.episodes, cfg.episodes >= 0, ">= 0 (0: scaled to the budget)"),
         ("--eval-episodes", cfg.eval_episodes, cfg.eval_episodes >= 0, ">= 0 (0: scaled to the budget)"),
+        ("--precision", cfg.precision, cfg.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
     ])  # fmt: skip
     parse_sources(cfg.text_sources)
     resolve_patterns(list(cfg.tasks))  # names a pattern that matches no task
@@ -125,7 +119,17 @@ def validate(cfg: DemoConfig) -> None:
 
 
 def run_demo(cfg: DemoConfig) -> Path:
+    from gato.utils.precision import precision_line, resolve_precision
+
     validate(cfg)
+    # resolved once, for the devices of the stages: gato train's --device auto and gato eval's --device cpu
+    train_prec, train_why = resolve_precision(cfg.precision, "auto")
+    eval_prec, eval_why = resolve_precision(cfg.precision, "cpu")
+    if (train_prec, train_why) == (eval_prec, eval_why):
+        print(f"demo: {precision_line(train_prec, train_why)}", flush=True)
+    else:
+        print(f"demo: training {precision_line(train_prec, train_why)}; evaluation "
+              f"{precision_line(eval_prec, eval_why)}", flush=True)  # fmt: skip
     out = Path(cfg.out)
     if cfg.fresh and out.exists():
         shutil.rmtree(out)
@@ -150,46 +154,31 @@ def run_demo(cfg: DemoConfig) -> Path:
         _check(vl_build(argv), "vision-language data")
     tokenizer = data / "tokenizer" / "tokenizer.model"
     common = ["--preset", cfg.preset, "--data", str(data), "--seed", str(cfg.seed), "--tokenizer", str(tokenizer),
-              "--log-every", "5", "--num-threads", "2"]  # fmt: skip
+              "--log-every", "5", "--num-threads", "2", "--precision", train_prec]  # fmt: skip
 
-    from gato.train.config import PRESET_DEFAULTS
-
-    d = PRESET_DEFAULTS[cfg.preset]
-    train_s = max(30.0, 0.6 * (budget_s - (time.perf_counter() - t_start)))
-    # The warm-up steps are timed to plan the rest: their learning rate does not depend on the step count still
-    # to be chosen (linear ramp, optim.lr_at), so the run equals one planned from the start, and no calibration
-    # steps are thrown away. Single steps took 0.9-9.3 s in one 12-step calibration, so a short separate
-    # calibration misjudged the rate by +-35% (session 9); ~100 steps average that out. Every call resumes, so a
-    # demo run again after a crash continues its training towards the same plan.
-    with Stage(cfg, "train (warm-up, timed)"):
-        argv = ["train", *common, "--out", str(run), "--steps", str(d["warmup_steps"]), "--max-minutes",
-                f"{train_s / 180.0:.3f}", "--save-every", str(d["warmup_steps"]), "--resume"]  # fmt: skip
-        _check(gato(argv), "warm-up training")
-    warm_rows = [r for r in _metrics(run) if r["step"] <= d["warmup_steps"]]
-    warm_done = warm_rows[-1]["step"] if warm_rows else 0  # below warmup_steps if --max-minutes cut it
-    step_s = mean_step_seconds(warm_rows, d["batch_size"] * d["seq_len"])
-    left_s = max(train_s - cfg.timings["train (warm-up, timed)"], 10 * step_s)
-    steps = warm_done + max(10, int(left_s / step_s))
-    print(f"demo: {step_s:.2f} s/step over {warm_done} warm-up steps; training to step {steps} (~{left_s / 60:.1f} "
-          "more min)", flush=True)  # fmt: skip
-    # --max-minutes guards the budget when later steps turn out slower than the warm-up's
-    half = ["--decay-steps", str(steps), "--max-minutes", f"{left_s / 120.0:.3f}", "--resume"]
-    with Stage(cfg, "train (resumed, first half)"):
-        mid = (warm_done + steps) // 2
-        argv = ["train", *common, "--out", str(run), "--steps", str(mid), "--save-every", str(max(1, mid))]
-        _check(gato([*argv, *half]), "training")
+    train_s = max(30.0, TRAIN_SHARE * (budget_s - (time.perf_counter() - t_start)))
+    # The time schedule (gato train --schedule time) spans the cosine over the training minutes, so the run
+    # ends at its learning-rate floor whatever this machine's step time turns out to be; nothing is planned
+    # from a timed sample. The first call stops half-way and the second resumes it (the clock continues), so
+    # every demo also proves resumption, and a demo run again after a crash continues towards the same end.
+    timed = ["--out", str(run), "--steps", str(10**7), "--schedule", "time", "--max-minutes", f"{train_s / 60:.3f}",
+             "--save-every", "100", "--resume"]  # fmt: skip
+    with Stage(cfg, "train (first half)"):
+        argv = ["train", *common, *timed, "--stop-after-minutes", f"{train_s / 120:.3f}"]
+        _check(gato(argv), "training")
     with Stage(cfg, "train (resumed, second half)"):
-        argv = ["train", *common, "--out", str(run), "--steps", str(steps), "--save-every", str(max(1, steps // 4))]
-        _check(gato([*argv, *half]), "resumed training")
+        _check(gato(["train", *common, *timed]), "resumed training")
     # one batched forward per step across tasks: rows of different tasks share the model call
     batch = min(32, len(cfg.tasks) * eval_episodes)
     with Stage(cfg, "evaluate"):
         # a rerun evaluates the checkpoint it just trained: an earlier run's episode journal is of other weights
         # (gato eval would refuse it), and this evaluation takes minutes, so there is nothing worth resuming
         shutil.rmtree(ev, ignore_errors=True)
+        # seeds seed + 10_000 + i: apart from collection's seed + i (by default the demo collects far fewer than
+        # 10,000 episodes; gato eval warns if they ever met) and the same as earlier demos', so scores compare
         _check(gato(["eval", "--checkpoint", str(run), "--tasks", *cfg.tasks, "--episodes", str(eval_episodes),
                      "--data", str(data), "--out", str(ev), "--batch", str(batch), "--envs-per-worker", "4",
-                     "--seed", str(cfg.seed + 10_000)]), "evaluation")  # fmt: skip
+                     "--seed", str(cfg.seed + 10_000), "--precision", eval_prec]), "evaluation")  # fmt: skip
     with Stage(cfg, "vision-language samples"):
         from gato.vl.samples import demo_samples
 
@@ -197,7 +186,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     from gato.demo.report import write_report
 
     metrics = _metrics(run)
-    report = write_report(out, cfg, steps=steps, step_s=step_s, metrics=metrics, samples=samples)
+    report = write_report(out, cfg, train_minutes=train_s / 60, metrics=metrics, samples=samples)
     total = time.perf_counter() - t_start
     print(f"\ndemo finished in {total / 60:.1f} min; report: {report}", flush=True)
     return report

@@ -7,19 +7,25 @@ import platform
 from pathlib import Path
 
 from gato.evaluate.report import domain_table_markdown, task_table_markdown
+from gato.utils.precision import read_cpu_info
 from gato.viz.training import plot_training
 
 
-def write_report(out: Path, cfg, *, steps: int, step_s: float, metrics: list[dict], samples: dict) -> Path:
+def cpu_model() -> str:
+    return read_cpu_info()[0] or platform.processor() or "unknown"
+
+
+def write_report(out: Path, cfg, *, train_minutes: float, metrics: list[dict], samples: dict) -> Path:
     info = json.loads((out / "eval" / "eval_info.json").read_text())
     curve = plot_training(metrics, out / "training_loss.png") if metrics else None
     lines = [
         "# Gato demo report",
         "",
         f"Machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}. "
-        f"Preset `{cfg.preset}`: planned {steps} steps from a measured {step_s:.2f} s/step; trained "
-        f"{metrics[-1]['step'] if metrics else 0} (the time budget stops training early on a slower machine); "
-        f"seed {cfg.seed}.",
+        f"CPU: {cpu_model()}. Preset `{cfg.preset}`: {metrics[-1]['step'] if metrics else 0} steps in "
+        f"{train_minutes:.1f} min of training (time-based cosine: the steps are what this machine ran in the "
+        f"budget); seed {cfg.seed}. Evaluation precision: {info['config'].get('precision')} "
+        f"({info['config'].get('precision_reason', 'reason not recorded')}).",
         "",
         "Normalized score = 100 × (mean return − random return) / (expert return − random return) (§4.1); "
         "random and expert returns come from each task's dataset card, measured at collection.",

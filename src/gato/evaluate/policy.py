@@ -85,8 +85,8 @@ class BatchedPolicy:
             raise ValueError(f"overflow_keep={overflow_keep} must be in [0, 1]")
         if temperature < 0:
             raise ValueError(f"temperature={temperature} must be >= 0 (0 = greedy)")
-        if precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision={precision!r} must be 'fp32' or 'bf16'")
+        if precision not in ("auto", "fp32", "bf16"):
+            raise ValueError(f"precision={precision!r} must be 'auto', 'fp32' or 'bf16'")
         if parallel_actions and not model.config.zero_action_inputs:
             raise ValueError(
                 "parallel_actions needs a model trained with config.zero_action_inputs=True (appendix G): "
@@ -94,6 +94,10 @@ class BatchedPolicy:
             )
         self.model = model.eval()
         self.device = next(model.parameters()).device
+        if precision == "auto":  # bf16 where the device runs it natively (gato.utils.precision)
+            from gato.utils.precision import resolve_precision
+
+            precision = resolve_precision(precision, self.device)[0]
         # bf16: forwards under autocast (as in training) with bf16 caches, so no per-layer cast of the cache
         self.precision = precision
         self._cache_dtype = torch.bfloat16 if precision == "bf16" else None

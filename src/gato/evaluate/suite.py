@@ -22,14 +22,16 @@ import fnmatch
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
-from gato.evaluate.runner import EvalTask, evaluate_policy, run_rollouts
+from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
+from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
+from gato.utils.seeds import EVAL_SEED_BASE, collection_overlap
 
 
 @dataclass
@@ -39,7 +41,7 @@ class SuiteConfig:
     episodes: int
     out: str
     batch: int = 16
-    seed: int = 0
+    seed: int = EVAL_SEED_BASE  # apart from collection's seeds (gato.utils.seeds)
     data: str | None = None
     temperature: float = 0.0
     parallel_actions: list[str] | None = None  # None: off; [] or ["*"]: all tasks; else fnmatch patterns
@@ -55,7 +57,7 @@ class SuiteConfig:
     envs_per_worker: int = 1
     tokenizer: str | None = None
     device: str = "cpu"
-    precision: str = "bf16"
+    precision: str = "auto"  # resolved by run_suite (gato.utils.precision); eval_info records bf16 or fp32
     extra: dict = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -75,7 +77,7 @@ class SuiteConfig:
             ("--prompt-tokens", self.prompt_tokens, self.prompt_tokens is None or self.prompt_tokens >= 0, ">= 0"),
             ("--max-steps", self.max_steps, self.max_steps is None or self.max_steps >= 1, ">= 1 env step"),
             ("--prompt-from", self.prompt_from, self.prompt_from in ("start", "end"), "'start' or 'end'"),
-            ("--precision", self.precision, self.precision in ("bf16", "fp32"), "'bf16' or 'fp32'"),
+            ("--precision", self.precision, self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
         ]  # fmt: skip
         require(checks)
         if self.data is not None:
@@ -87,6 +89,14 @@ class SuiteConfig:
                     f"--data {self.data} is one task's directory (it holds {CARD}): pass its parent, the "
                     "directory of task dirs that `gato collect --out` wrote"
                 )
+
+
+SEED_RULE = (
+    f"episode i of a task: seed + i; its reference rollouts: seed + {REFERENCE_SEED_OFFSET} + i; "
+    "gato collect --seed 0 (the default) used 0 + i"
+)
+"""What ``eval_info.json`` records beside ``seed``: the default ``seed`` (:data:`~gato.utils.seeds.EVAL_SEED_BASE`)
+keeps evaluation episodes off the training episodes' initial states."""
 
 
 def resolve_checkpoint(path: str) -> Path:
@@ -152,6 +162,7 @@ def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: in
             digest.update(prompt.patches.tobytes())
             meta["prompt_digest"] = digest.hexdigest()[:16]
         meta["card_returns"] = {"random_return": card.get("random_return"), "expert_return": card.get("expert_return")}
+        meta["seed_warning"] = collection_overlap(cfg.seed, cfg.episodes, card)
     parallel = cfg.parallel_actions is not None and (
         not cfg.parallel_actions or any(fnmatch.fnmatchcase(task_id, p) for p in cfg.parallel_actions)
     )
@@ -216,6 +227,9 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     from gato.model import GatoModel
 
     cfg.validate()
+    precision, why = resolve_precision(cfg.precision, cfg.device)
+    log(f"gato eval: {precision_line(precision, why)}")
+    cfg = replace(cfg, precision=precision)  # the journal key and eval_info.json hold the resolved value
     if cfg.video:
         from gato.evaluate.video import require_video
 
@@ -240,6 +254,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     if not control_patterns:
         vl = vl_metrics()
         config = {k: v for k, v in vars(cfg).items() if k != "extra"} | {"checkpoint_resolved": str(ckpt)}
+        config |= {"seed_rule": SEED_RULE, "precision_reason": why}
         return write_report(cfg.out, {}, config=config, seed=cfg.seed, vl=vl)
     task_ids = resolve_patterns(control_patterns)
     prepared = {tid: prepare_task(cfg, tid, text_tokenizer, max_context) for tid in task_ids}
@@ -248,6 +263,9 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         shown = ", ".join(no_data[:5]) + (", ..." if len(no_data) > 5 else "")
         log(f"--data {cfg.data} has no task dir for {len(no_data)} task(s) ({shown}): they run unprompted, with "
             "measured reference returns")  # fmt: skip
+    for _, m in prepared.values():
+        if m.get("seed_warning"):
+            log(m["seed_warning"])
     parallel = [tid for tid, (et, _) in prepared.items() if et.parallel_actions]
     if parallel and not model.config.zero_action_inputs:
         raise ValueError(
@@ -298,6 +316,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         "checkpoint_resolved": str(ckpt), "max_context_used": max_context, "model": model.config.to_dict(),
         "wall_s": round(wall, 3), "episodes_run": n_done[0] - journal.resumed, "episodes_resumed": journal.resumed,
         "episodes_per_s": round((n_done[0] - journal.resumed) / wall, 4) if wall > 0 else None,
+        "seed_rule": SEED_RULE, "precision_reason": why,
     }  # fmt: skip
     return write_report(cfg.out, tasks, config=config, seed=cfg.seed, vl=vl)
 

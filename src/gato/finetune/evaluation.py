@@ -4,7 +4,8 @@ Prompts (a kept demonstration from the task's data dir, cut at whole timesteps, 
 reference returns (§4.1) are prepared once with :func:`gato.evaluate.suite.prepare_task` and
 :func:`~gato.evaluate.suite.reference_returns`; one environment worker pool serves every evaluation.
 Evaluation ``k`` runs episodes with seeds ``seed + k * episodes + i``, so successive evaluations see fresh
-episodes and a moving average over them pools distinct runs (appendix E: "to gather 50 runs together").
+episodes and a moving average over them pools distinct runs (appendix E: "to gather 50 runs together");
+``seed`` defaults to :data:`~gato.utils.seeds.EVAL_SEED_BASE`, apart from the seeds the data was collected with.
 
 Aggregate score (§5.1, figure 8): normalized scores are averaged within each domain, then over domains.
 """
@@ -16,12 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from gato.data.store import task_dir_name
+from gato.utils.seeds import EVAL_SEED_BASE
 
 
 class TaskEvaluator:
     """Score models on ``task_dirs`` (``{task_id: task dir}``; the dir gives the prompt and card returns)."""
 
-    def __init__(self, task_dirs: dict[str, Path | None], *, episodes: int, batch: int = 16, seed: int = 0,
+    def __init__(self, task_dirs: dict[str, Path | None], *, episodes: int, batch: int = 16, seed: int = EVAL_SEED_BASE,
                  max_context: int = 1024, text_tokenizer=None, temperature: float = 0.0, backend: str = "process",
                  reference_episodes: int = 20, timeout_s: float | None = None, log=print):  # fmt: skip
         from gato.evaluate.suite import SuiteConfig, prepare_task, reference_returns
@@ -41,6 +43,8 @@ class TaskEvaluator:
                               data=str(Path(d).parent) if d is not None else None, timeout_s=timeout_s,
                               reference_episodes=reference_episodes, backend=backend)  # fmt: skip
             self.tasks[tid], self.meta[tid] = prepare_task(cfg, tid, text_tokenizer, max_context)
+            if self.meta[tid].get("seed_warning"):
+                log(self.meta[tid]["seed_warning"])
         self.refs = reference_returns(cfg, self.meta, log=log)
         self.calls = 0
         self._pool = None

@@ -30,6 +30,9 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
+from gato.utils.seeds import EVAL_SEED_BASE
+
 RESULTS_FILE = "finetune_results.json"
 GPU_BATCH = 64  # appendix E
 SCRATCH_FALLBACK_LR = 1e-4
@@ -46,7 +49,7 @@ class FinetuneConfig:
     eval_every: int = 100
     eval_episodes: int = 10
     eval_batch: int | None = None
-    eval_seed: int = 0
+    eval_seed: int = EVAL_SEED_BASE  # apart from collection's seeds (gato.utils.seeds)
     from_scratch: bool = False
     seed: int = 0
     batch_size: int | None = None
@@ -57,7 +60,7 @@ class FinetuneConfig:
     window: int = 5
     tokenizer: str | None = None
     device: str = "auto"
-    precision: str = "bf16"
+    precision: str = "auto"  # resolved once by run_finetune (gato.utils.precision)
     allow_seen_task: bool = False
     num_threads: int = 0
 
@@ -71,6 +74,7 @@ class FinetuneConfig:
               for k in ("eval_batch", "batch_size", "seq_len", "max_context")),
             (*flag_of(self, "lr"), self.lr is None or self.lr > 0, "> 0"),
             (*flag_of(self, "num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
+            (*flag_of(self, "precision"), self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
         ])  # fmt: skip
 
 
@@ -128,6 +132,9 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     from gato.train.config import FINETUNE_LR, PRESET_DEFAULTS
 
     cfg.validate()
+    precision, why = resolve_precision(cfg.precision, cfg.device)
+    log(f"gato finetune: {precision_line(precision, why)}")
+    cfg = replace(cfg, precision=precision)  # finetune_results.json and the trainer record the resolved value
     t0 = time.perf_counter()
     out = Path(cfg.out)
     if (out / RESULTS_FILE).exists() or (out / "train").exists():

@@ -4,7 +4,8 @@ For each preset, ``steps = tokens // (batch_size * seq_len)``; the run is an ord
 (:func:`gato.train.train`, pretraining recipe of appendix D at the preset's defaults) in ``OUT/<preset>``,
 checkpointed ``eval_points`` times. Recorded per preset: the training loss against tokens processed (the
 trainer's ``metrics.jsonl``) and, for each checkpoint, the expert-normalized score on the evaluation tasks
-(:class:`gato.finetune.evaluation.TaskEvaluator`, the same episode seeds for every checkpoint), "first
+(:class:`gato.finetune.evaluation.TaskEvaluator`, the same episode seeds for every checkpoint:
+``EVAL_SEED_BASE + seed + i``, apart from the collection seeds, :mod:`gato.utils.seeds`), "first
 mean-aggregated within each separate control domain, and then mean-aggregated across all domains" (§5.1).
 
 All presets share one sequence length (prompts and contexts must match across the curves); batch sizes may
@@ -18,8 +19,11 @@ once for all presets, and after the last preset rank 0 alone evaluates the check
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+
+from gato.utils.precision import precision_line, resolve_precision
+from gato.utils.seeds import EVAL_SEED_BASE
 
 SCALING_FILE = "scaling.json"
 SCALING_PNG = "scaling.png"
@@ -39,7 +43,7 @@ class ScalingConfig:
     eval_batch: int = 16
     seed: int = 0
     device: str = "auto"
-    precision: str = "bf16"
+    precision: str = "auto"  # resolved once by run_scaling (gato.utils.precision)
     tokenizer: str | None = None
     num_threads: int = 0
     progress: bool = True
@@ -63,6 +67,10 @@ def plan(cfg: ScalingConfig) -> dict[str, dict]:
     for key in ("batch_size", "seq_len"):  # None: the preset's; 0 is not "default" but a mistake
         if getattr(cfg, key) is not None and getattr(cfg, key) < 1:
             raise ValueError(f"--{key.replace('_', '-')} {getattr(cfg, key)}: must be >= 1 (omit it for the preset's)")
+    from gato.utils.checks import require
+    from gato.utils.precision import PRECISIONS
+
+    require([("--precision", cfg.precision, cfg.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'")])
     if cfg.eval_batch < 1 or cfg.num_threads < 0:
         raise ValueError(f"--eval-batch {cfg.eval_batch} must be >= 1 and --num-threads {cfg.num_threads} >= 0")
     out = {}
@@ -127,6 +135,11 @@ def run_scaling(cfg: ScalingConfig, log=print) -> dict | None:
     for t in tasks:  # fail before training, not after it
         get_task(t)
     info = init_distributed(cfg.device)  # one process group for every preset's run
+    precision, why = resolve_precision(cfg.precision, info.device)
+    if info.is_main:
+        log(f"gato scaling: {precision_line(precision, why)}")
+    cfg = replace(cfg, precision=precision)  # scaling.json and every preset's trainer_state hold the resolved value
+    eval_seed = EVAL_SEED_BASE + cfg.seed  # apart from the seeds the data was collected with (gato.utils.seeds)
     try:
         for p, r in runs.items():
             tcfg = TrainConfig(out=str(out / p), preset=p, data=tuple(cfg.data), steps=r["steps"], resume=True,
@@ -147,7 +160,7 @@ def run_scaling(cfg: ScalingConfig, log=print) -> dict | None:
     from gato.tokenizers.text import MODEL_FILE, TextTokenizer
 
     device = "cuda" if cfg.device == "cuda" or (cfg.device == "auto" and torch.cuda.is_available()) else "cpu"
-    summary = {"config": asdict(cfg), "eval_tasks": sorted(tasks), "presets": {}}
+    summary = {"config": asdict(cfg), "eval_tasks": sorted(tasks), "eval_seed": eval_seed, "presets": {}}
     evaluator = None
     try:
         for p, r in runs.items():
@@ -164,9 +177,9 @@ def run_scaling(cfg: ScalingConfig, log=print) -> dict | None:
                     tok = cfg.tokenizer or (c if (c / MODEL_FILE).is_file() else None)
                     tokenizer = TextTokenizer.load(tok) if tok else None
                     evaluator = TaskEvaluator(tasks, episodes=cfg.eval_episodes, batch=cfg.eval_batch,
-                                              seed=cfg.seed, max_context=r["seq_len"], text_tokenizer=tokenizer,
+                                              seed=eval_seed, max_context=r["seq_len"], text_tokenizer=tokenizer,
                                               log=log)  # fmt: skip
-                ev = evaluator.evaluate(model, seed=cfg.seed)
+                ev = evaluator.evaluate(model, seed=eval_seed)
                 step = checkpoint_step(c)
                 entry["evals"].append({
                     "step": step, "tokens": step * r["tokens_per_step"], "score": ev["score"],

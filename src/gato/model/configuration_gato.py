@@ -76,6 +76,21 @@ class GatoConfig:
     False reproduces the literal reading (no order signal) and the checkpoints saved before the field existed."""
     rope_base: float = 10000.0
     """RoPE frequency base."""
+    value_embedding: bool = False
+    """Add to each continuous token's lookup row a learned linear function of its bin's centre value ``c`` in
+    [-1, 1] (the mu-law companded value for observations, the normalized value for actions):
+    ``c * W[obs_pos]``, one direction per local observation position (appendix C.3's positions). Token ids,
+    vocabulary and loss stay the paper's; a lookup row alone knows nothing of its bin's magnitude, so the model
+    cannot interpolate between bins it has rarely seen (``docs/design.md``, measured). False: the paper's
+    lookup only, and the configs saved before the field existed."""
+    kind_embedding: bool = False
+    """Add a learned modality embedding (text, image, discrete, continuous, separator) to every token. The paper
+    lets discrete values reuse text ids [0, 1024), so a grid cell's value 3 and the text piece 3 share one row;
+    this tells them apart. False: the paper's reading, and the configs saved before the field existed."""
+    continuous_label_sigma: float = 0.0
+    """Loss on continuous *action* targets: 0 is the paper's one-hot cross-entropy (§2.3, eq. 2); > 0 replaces
+    the one-hot target by a Gaussian over the 1024 continuous bins with this standard deviation in bins
+    (histogram loss, Imani & White 2018), crediting bins near the logged one. Only the training target changes."""
     layer_norm_eps: float = 1e-5
     init_std: float = 0.02
     """Std of the normal init of embeddings and linear layers (N(0, 1) embeddings cause denormals on CPU)."""
@@ -87,6 +102,10 @@ class GatoConfig:
                 raise ValueError(f"GatoConfig.{key} must be a positive int, got {value!r}")
         if PATCH_SIZE % self.patch_stem:
             raise ValueError(f"GatoConfig.patch_stem={self.patch_stem} must divide the patch size {PATCH_SIZE}")
+        if not (isinstance(self.continuous_label_sigma, int | float) and 0.0 <= self.continuous_label_sigma <= 256):
+            raise ValueError(
+                f"GatoConfig.continuous_label_sigma must be in [0, 256] bins, got {self.continuous_label_sigma!r}"
+            )
         for key in ("dropout", "stochastic_depth"):
             value = getattr(self, key)
             if not 0.0 <= value < 1.0:

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from gato.model.configuration_gato import GatoConfig
 from gato.model.kv_cache import KVCache
-from gato.tokenizers.constants import PATCH_CHANNELS, PATCH_SIZE
+from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET, KIND_NAMES, PATCH_CHANNELS, PATCH_SIZE
 
 WEIGHTS_FILE = "model.safetensors"
 _EMBED_KEYS = ("tokens", "obs_pos", "is_image", "patches", "patch_row", "patch_col")
@@ -73,6 +73,10 @@ class GatoEmbedding(nn.Module):
         self.patch = PatchEmbedding(config)
         self.drop = nn.Dropout(config.dropout)
         self.zero_action_inputs = config.zero_action_inputs
+        # beyond the paper, each off by default (docs/design.md): a continuous token's value direction per
+        # local position, and a modality row per token kind
+        self.value_dir = nn.Embedding(config.max_obs_positions + 1, d) if config.value_embedding else None
+        self.kind_emb = nn.Embedding(len(KIND_NAMES), d) if config.kind_embedding else None
 
     def forward(self, batch: dict) -> torch.Tensor:
         missing = [k for k in _EMBED_KEYS if k not in batch]
@@ -89,11 +93,25 @@ class GatoEmbedding(nn.Module):
         img = img + self.patch_row(batch["patch_row"][is_image]) + self.patch_col(batch["patch_col"][is_image])
         x = x.masked_scatter(is_image.unsqueeze(-1), img.to(x.dtype))  # row-major (b, t) order
         x = x + self.obs_pos(batch["obs_pos"])
+        if self.value_dir is not None:
+            x = x + continuous_value(batch["tokens"]).unsqueeze(-1).to(x.dtype) * self.value_dir(batch["obs_pos"])
+        if self.kind_emb is not None:
+            if "kind" not in batch:
+                raise ValueError("kind_embedding needs batch['kind']")
+            x = x + self.kind_emb(batch["kind"])
         if self.zero_action_inputs:
             if "is_action" not in batch:
                 raise ValueError("zero_action_inputs needs batch['is_action']")
             x = x.masked_fill(batch["is_action"].unsqueeze(-1), 0.0)  # appendix G
         return self.drop(x)  # (B, T, D)
+
+
+def continuous_value(tokens: torch.Tensor) -> torch.Tensor:
+    """Bin centre in [-1, 1] of each continuous token (appendix B's uniform bins), 0 for every other id."""
+    b = tokens - CONTINUOUS_OFFSET
+    is_cont = (b >= 0) & (b < CONTINUOUS_BINS)
+    centre = -1.0 + (b.clamp(0, CONTINUOUS_BINS - 1).float() + 0.5) * (2.0 / CONTINUOUS_BINS)
+    return torch.where(is_cont, centre, torch.zeros_like(centre))  # (B, T) float32
 
 
 class CausalSelfAttention(nn.Module):
@@ -193,6 +211,17 @@ class GatoOutput:
     target_index: torch.Tensor | None = None
 
 
+def _histogram_loss(logits: torch.Tensor, bins: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Cross-entropy (N,) of full-vocabulary ``logits`` (N, V) against a Gaussian over the continuous bins
+    centred on ``bins`` (N,) with std ``sigma`` bins, integrated over each bin and renormalized (HL-Gauss)."""
+    edges = torch.arange(CONTINUOUS_BINS + 1, device=logits.device, dtype=torch.float32)  # (K+1,)
+    cdf = torch.special.ndtr((edges[None, :] - (bins[:, None].float() + 0.5)) / sigma)  # (N, K+1)
+    q = cdf[:, 1:] - cdf[:, :-1]  # (N, K)
+    q = q / q.sum(-1, keepdim=True)
+    logp = F.log_softmax(logits, dim=-1)[:, CONTINUOUS_OFFSET : CONTINUOUS_OFFSET + CONTINUOUS_BINS]  # (N, K)
+    return -(q * logp).sum(-1)
+
+
 class GatoModel(nn.Module):
     """Gato: embedding, ``n_layer`` pre-norm blocks, final LayerNorm, output tied to the input table."""
 
@@ -267,8 +296,7 @@ class GatoModel(nn.Module):
             raise ValueError("logits='targets' needs batch['loss_mask']")
         return out
 
-    @staticmethod
-    def _loss(h, w, batch, out: GatoOutput, full: bool) -> None:
+    def _loss(self, h, w, batch, out: GatoOutput, full: bool) -> None:
         """Eq. 2 of §2.3: cross-entropy of tokens[t+1] from position t where loss_mask[t+1], averaged over
         targets. Only the selected hidden states are projected to the vocabulary unless ``full``."""
         sel = batch["loss_mask"][:, 1:]  # (B, T-1): the next token is a target
@@ -280,6 +308,13 @@ class GatoModel(nn.Module):
             logits = F.linear(h[:, :-1][sel], w)  # (N, V)
             out.logits = logits
         token_loss = F.cross_entropy(logits.float(), targets, reduction="none")  # (N,)
+        sigma = self.config.continuous_label_sigma
+        if sigma > 0 and "is_action" in batch:
+            cont = (targets >= CONTINUOUS_OFFSET) & (targets < CONTINUOUS_OFFSET + CONTINUOUS_BINS)
+            soft = batch["is_action"][:, 1:][sel] & cont
+            if soft.any():
+                token_loss = token_loss.clone()
+                token_loss[soft] = _histogram_loss(logits[soft].float(), targets[soft] - CONTINUOUS_OFFSET, sigma)
         n = targets.numel()
         out.loss_sum = token_loss.sum()
         out.loss = out.loss_sum / max(n, 1)

@@ -12,23 +12,26 @@ import types
 import typing
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 
-from gato.model.configuration_gato import PRESETS
+from gato.model.configuration_gato import PAPER_PRESETS, PRESETS
 from gato.utils.checks import flag_name
+from gato.utils.precision import PRECISIONS
 
 
 def _f(default, help: str, **kw):
     return field(default=default, metadata={"help": help, **kw})
 
 
-# Per-preset defaults: (max_lr, warmup_steps, decay_steps or None = run length, global batch, seq_len)
+# Per-preset defaults: max_lr, warmup_steps, decay_steps (None = run length), global batch, seq_len, and whether
+# textual observations are targets
+_PAPER = dict(warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024, obs_text_targets=True)
 PRESET_DEFAULTS: dict[str, dict] = {
-    "debug": dict(lr=1e-3, warmup_steps=20, decay_steps=None, batch_size=4, seq_len=128),
-    "tiny": dict(lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024),
-    "small": dict(lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024),
+    "debug": dict(lr=1e-3, warmup_steps=20, decay_steps=None, batch_size=4, seq_len=128, obs_text_targets=True),
+    "tiny": dict(lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=True),
+    "small": dict(lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=True),
     # Appendix D / table D.1: warm-up 15k steps from 1e-7, cosine decay by 10x over 1M steps, batch 512 x 1024
-    "gato-79m": dict(lr=1e-4, warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024),
-    "gato-364m": dict(lr=2e-4, warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024),
-    "gato-1.18b": dict(lr=1e-4, warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024),
+    "gato-79m": dict(lr=1e-4, **_PAPER),
+    "gato-364m": dict(lr=2e-4, **_PAPER),
+    "gato-1.18b": dict(lr=1e-4, **_PAPER),
 }
 FINETUNE_LR = 1e-5  # appendix E: Adam, constant learning rate
 FINETUNE_DROPOUT = 0.1
@@ -61,16 +64,47 @@ class TrainConfig:
     grad_clip: float = _f(1.0, "global gradient-norm clipping threshold (0 disables)")
     dropout: float | None = _f(None, "dropout rate (default: 0 pretraining, 0.1 fine-tuning)")
     stochastic_depth: float | None = _f(None, "sub-layer skip probability (default: 0.1 pretraining, 0 fine-tuning)")
-    max_minutes: float = _f(0.0, "stop this invocation after M minutes of training and checkpoint (0: no limit)")
+    max_minutes: float = _f(
+        0.0, "training-time limit in minutes, then checkpoint (0: no limit); with --schedule steps it limits this "
+        "invocation, with --schedule time it is the run's budget, which a resumed run continues",
+    )  # fmt: skip
+    stop_after_minutes: float = _f(0.0, "stop this invocation after S minutes and checkpoint (0: no limit)")
     save_every: int = _f(500, "checkpoint every K steps (and at the end)")
     keep_last: int = _f(0, "keep only the newest K checkpoints (0 keeps all)")
     log_every: int = _f(10, "log metrics every K steps")
     tokenizer: str | None = _f(None, "SentencePiece tokenizer.model (or a directory holding one) for text data")
     init_from: str | None = _f(None, "initialize weights from this checkpoint directory")
     finetune: bool = _f(False, "fine-tuning setup of appendix E: Adam, constant lr 1e-5, dropout 0.1, no stoch. depth")
-    zero_action_inputs: bool = _f(False, "zero action-token input embeddings for parallel action sampling (app. G)")
+    zero_action_inputs: bool | None = _f(
+        None, "zero action-token input embeddings for parallel action sampling (app. G) (default: preset, or the "
+        "checkpoint's with --init-from/--resume)", negatable=True,
+    )  # fmt: skip
+    value_embedding: bool | None = _f(
+        None, "continuous tokens add a learned linear term of their bin's value (config.value_embedding) "
+        "(default: preset, or the checkpoint's)", negatable=True,
+    )  # fmt: skip
+    kind_embedding: bool | None = _f(
+        None, "add a learned modality embedding per token kind (config.kind_embedding) (default: preset, or the "
+        "checkpoint's)", negatable=True,
+    )  # fmt: skip
+    label_sigma: float | None = _f(
+        None, "continuous action targets: Gaussian over bins with this std in bins, 0 = one-hot "
+        "(config.continuous_label_sigma) (default: preset, or the checkpoint's)",
+    )  # fmt: skip
+    obs_text_targets: bool | None = _f(
+        None, "textual observations (e.g. BabyAI missions) are loss targets, as well as actions (default: preset)",
+        negatable=True,
+    )  # fmt: skip
+    schedule: str | None = _f(
+        None, "'steps': cosine over --decay-steps; 'time': the cosine's progress is the fraction of --max-minutes "
+        "spent, so a run cut by the clock ends at the floor (default: time with --max-minutes on CPU presets)",
+        choices=("steps", "time"),
+    )  # fmt: skip
     no_rope: bool = _f(False, "no rotary positions in attention (config.rope=False; the paper read literally)")
-    precision: str = _f("bf16", "bf16 (autocast) or fp32", choices=("bf16", "fp32"))
+    precision: str = _f(
+        "auto", "auto (bf16 autocast where the hardware runs bf16 natively: CUDA, or a CPU with AMX or AVX512-BF16; "
+        "fp32 elsewhere), bf16 or fp32", choices=PRECISIONS,
+    )  # fmt: skip
     device: str = _f("auto", "auto, cpu or cuda")
     peak_flops: float | None = _f(None, "peak FLOP/s per device for MFU (default: 1.97e12 bf16 on CPU)")
     num_threads: int = _f(0, "torch CPU threads per process (0: PyTorch's default; shared cores run faster with fewer)")
@@ -92,6 +126,9 @@ class TrainConfig:
             else (0 if self.finetune else d["warmup_steps"]),
             decay_steps=self.decay_steps or d["decay_steps"] or self.steps,
             dropout=self.dropout if self.dropout is not None else (FINETUNE_DROPOUT if self.finetune else None),
+            obs_text_targets=self.obs_text_targets if self.obs_text_targets is not None else d["obs_text_targets"],
+            schedule=self.schedule
+            or ("time" if self.max_minutes > 0 and not self.finetune and self.preset not in PAPER_PRESETS else "steps"),
         )
         cfg.validate()
         return cfg
@@ -102,6 +139,7 @@ class TrainConfig:
 
         require([
             (*flag_of(self, "max_minutes"), self.max_minutes >= 0, ">= 0 (0: no limit)"),
+            (*flag_of(self, "stop_after_minutes"), self.stop_after_minutes >= 0, ">= 0 (0: no limit)"),
             (*flag_of(self, "num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
             *((*flag_of(self, k), getattr(self, k) >= 1, ">= 1") for k in ("steps", "save_every", "log_every")),
             # None means "the preset's value"; a 0 given on purpose must not silently become it
@@ -111,13 +149,17 @@ class TrainConfig:
             (*flag_of(self, "warmup_steps"), self.warmup_steps is None or self.warmup_steps >= 0, ">= 0"),
             (*flag_of(self, "decay_steps"), self.decay_steps is None or self.decay_steps >= 1, ">= 1"),
             (*flag_of(self, "min_lr_ratio"), 0 <= self.min_lr_ratio <= 1, "in [0, 1]"),
+            (*flag_of(self, "label_sigma"), self.label_sigma is None or 0 <= self.label_sigma <= 256,
+             "in [0, 256] bins"),
             *((*flag_of(self, k), getattr(self, k) >= 0, ">= 0")
               for k in ("keep_last", "grad_clip", "weight_decay", "eps")),
             *((*flag_of(self, k), 0 <= getattr(self, k) < 1, "in [0, 1)") for k in ("beta1", "beta2")),
-            (*flag_of(self, "precision"), self.precision in ("bf16", "fp32"), "'bf16' or 'fp32'"),
+            (*flag_of(self, "precision"), self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
             (*flag_of(self, "device"), self.device in ("auto", "cpu", "cuda"), "'auto', 'cpu' or 'cuda'"),
         ])  # fmt: skip
         self.domain_weight_map()
+        if self.schedule == "time" and self.max_minutes <= 0:
+            raise ValueError("--schedule time needs --max-minutes M (the training-time budget the cosine spans)")
         if self.finetune and not (self.init_from or self.resume):
             raise ValueError("--finetune needs --init-from DIR (a pretrained checkpoint) or --resume")
 

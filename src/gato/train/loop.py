@@ -25,7 +25,10 @@ from gato.train import checkpoint as ckpt_io
 from gato.train.config import TrainConfig
 from gato.train.distributed import DistInfo, all_reduce_sum, cleanup, init_distributed, unwrap, wrap_model
 from gato.train.metrics import LossStats, MetricsWriter, default_peak_flops
-from gato.train.optim import build_optimizer, lr_at, set_lr
+from gato.train.optim import WARMUP_START_LR, build_optimizer, lr_at, lr_at_fraction, set_lr
+from gato.utils.precision import precision_line, resolve_precision
+
+TIME_WARMUP_FRACTION = 0.05  # the time schedule's warm-up ends after warmup_steps or 5% of the budget
 
 
 def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
@@ -43,6 +46,7 @@ def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
         world_size=info.world_size,
         text_tokenizer=text_tokenizer,
         train=True,
+        obs_text_targets=cfg.obs_text_targets,
         domain_weights=cfg.domain_weight_map() or None,
     )
 
@@ -66,8 +70,10 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         changes["stochastic_depth"] = cfg.stochastic_depth
     elif cfg.finetune:
         changes["stochastic_depth"] = 0.0  # appendix E: dropout only
-    if cfg.zero_action_inputs:
-        changes["zero_action_inputs"] = True
+    for flag, key in (("zero_action_inputs", "zero_action_inputs"), ("value_embedding", "value_embedding"),
+                      ("kind_embedding", "kind_embedding"), ("label_sigma", "continuous_label_sigma")):  # fmt: skip
+        if getattr(cfg, flag) is not None:  # None keeps the preset's (or the checkpoint's) value
+            changes[key] = getattr(cfg, flag)
     if cfg.no_rope:
         changes["rope"] = False
     return base.replace(**changes) if changes else base
@@ -94,6 +100,10 @@ def train(cfg: TrainConfig, sampler=None) -> list[dict]:
     from ``cfg.data``)."""
     cfg.validate()  # before anything is set up (torch threads among it)
     info = init_distributed(cfg.device)
+    precision, why = resolve_precision(cfg.precision, info.device)
+    if info.is_main:
+        print(f"gato train: {precision_line(precision, why)}", flush=True)
+    cfg = replace(cfg, precision=precision)  # trainer_state.json records the resolved value, never "auto"
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     try:
@@ -117,7 +127,11 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     if cfg.init_from and resume_dir is None:
         model = GatoModel.from_pretrained(
-            cfg.init_from, **{k: getattr(mc, k) for k in ("dropout", "stochastic_depth", "zero_action_inputs")}
+            cfg.init_from,
+            **{
+                k: getattr(mc, k)
+                for k in ("dropout", "stochastic_depth", "zero_action_inputs", "continuous_label_sigma")
+            },
         )
     else:
         model = GatoModel(mc)
@@ -133,10 +147,11 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     opt = build_optimizer(
         wrapped, finetune=cfg.finetune, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=betas, eps=cfg.eps
     )
-    start = 0
+    start, prior_s, warm_end_s = 0, 0.0, None
     if resume_dir is not None:
         state, rank_state = ckpt_io.load_checkpoint(resume_dir, wrapped, opt, info)
         start = int(state["step"])
+        prior_s, warm_end_s = float(state.get("train_seconds", 0.0)), state.get("warmup_end_seconds")
         if rank_state is None:
             warnings.warn(
                 f"{resume_dir} was written by world size {state.get('world_size')}, now {info.world_size}: "
@@ -161,12 +176,14 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
         min_lr_ratio=cfg.min_lr_ratio,
         constant=cfg.finetune,
     )
+    budget_s = cfg.max_minutes * 60.0 if cfg.schedule == "time" else None
     if info.is_main:
         print(
             f"gato train: {mc.name} {model.num_parameters():,} params ({model.num_parameters(True):,} trunk) | "
             f"effective batch {per_rank} x {info.world_size} ranks = {per_rank * info.world_size} sequences x "
             f"{cfg.seq_len} tokens | {'fine-tuning (Adam)' if cfg.finetune else 'pretraining (AdamW)'} "
-            f"lr {cfg.lr:g} | {info.device} {cfg.precision} | steps {start} -> {cfg.steps}",
+            f"lr {cfg.lr:g} | {info.device} {cfg.precision} | steps {start} -> {cfg.steps}"
+            + (f" | time schedule: cosine to the floor at {cfg.max_minutes:g} min of training" if budget_s else ""),
             flush=True,
         )
     from tqdm.auto import tqdm
@@ -174,10 +191,30 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     bar = tqdm(total=cfg.steps, initial=start, disable=not (info.is_main and cfg.progress), dynamic_ncols=True)
     history: list[dict] = []
     t_last, tokens_since, flops_since = time.perf_counter(), 0, 0.0
-    deadline = time.perf_counter() + cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else None
+    t0 = time.perf_counter()
+    if budget_s is not None:  # the run's budget: a resumed run continues the clock of the earlier invocations
+        deadline = t0 + max(budget_s - prior_s, 0.0)
+    else:
+        deadline = t0 + cfg.max_minutes * 60.0 if cfg.max_minutes > 0 else None
+    limit = f"--max-minutes {cfg.max_minutes:g}"
+    if cfg.stop_after_minutes > 0 and (deadline is None or t0 + cfg.stop_after_minutes * 60.0 < deadline):
+        deadline, limit = t0 + cfg.stop_after_minutes * 60.0, f"--stop-after-minutes {cfg.stop_after_minutes:g}"
     try:
         for step in range(start, cfg.steps):
-            lr = lr_at(step, **schedule)
+            if budget_s is None:
+                lr = lr_at(step, **schedule)
+            else:  # warm-up ends at warmup_steps or 5% of the budget, whichever comes first; then a timed cosine
+                now_s = prior_s + time.perf_counter() - t0
+                ramp = (
+                    1.0
+                    if warm_end_s is not None
+                    else max(step / max(cfg.warmup_steps, 1e-9), now_s / (TIME_WARMUP_FRACTION * budget_s))
+                )
+                if ramp < 1.0:
+                    lr = WARMUP_START_LR + (cfg.lr - WARMUP_START_LR) * ramp
+                else:
+                    warm_end_s = now_s if warm_end_s is None else warm_end_s
+                    lr = lr_at_fraction((now_s - warm_end_s) / max(budget_s - warm_end_s, 1e-9), **schedule)
             set_lr(opt, lr)
             batch = _to_device(sampler.next_batch(), info.device)
             b, t = batch["tokens"].shape
@@ -238,7 +275,14 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
                     opt,
                     info,
                     config=mc,
-                    trainer_state={"train_config": cfg.to_dict(), "domains": domains, "lr": lr, "schedule": schedule},
+                    trainer_state={
+                        "train_config": cfg.to_dict(),
+                        "domains": domains,
+                        "lr": lr,
+                        "schedule": schedule,
+                        "train_seconds": prior_s + time.perf_counter() - t0,
+                        "warmup_end_seconds": warm_end_s,
+                    },
                     sampler_state=sampler.state_dict(),
                     tokenizer=tokenizer,
                     keep_last=cfg.keep_last,
@@ -246,7 +290,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
                 t_last = time.perf_counter()  # checkpoint time is not training throughput
             if out_of_time:
                 if info.is_main:
-                    print(f"gato train: --max-minutes {cfg.max_minutes:g} reached at step {done}", flush=True)
+                    print(f"gato train: {limit} reached at step {done}", flush=True)
                 break
     finally:
         bar.close()

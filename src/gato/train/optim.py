@@ -14,7 +14,7 @@ import torch
 import torch.nn as nn
 
 WARMUP_START_LR = 1e-7
-_NO_DECAY_MODULES = ("embed.obs_pos.", "embed.patch_row.", "embed.patch_col.")
+_NO_DECAY_MODULES = ("embed.obs_pos.", "embed.patch_row.", "embed.patch_col.", "embed.value_dir.", "embed.kind_emb.")
 
 
 def param_groups(model: nn.Module, weight_decay: float) -> list[dict]:
@@ -59,6 +59,15 @@ def lr_at(
     progress = min((step - warmup_steps) / span, 1.0)
     floor = max_lr * min_lr_ratio
     return floor + 0.5 * (max_lr - floor) * (1.0 + math.cos(math.pi * progress))
+
+
+def lr_at_fraction(fraction: float, *, max_lr: float, min_lr_ratio: float, constant: bool, **_unused) -> float:
+    """The cosine of :func:`lr_at` after warm-up, at ``fraction`` in [0, 1] of the decay (clamped): the
+    time-based schedule passes the fraction of the training-time budget spent since warm-up ended."""
+    if constant:
+        return max_lr
+    floor = max_lr * min_lr_ratio
+    return floor + 0.5 * (max_lr - floor) * (1.0 + math.cos(math.pi * min(max(fraction, 0.0), 1.0)))
 
 
 def set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:

@@ -1,0 +1,133 @@
+"""The additions beyond the paper's embedding and loss: value embedding, modality embedding, histogram loss."""
+
+import json
+
+import pytest
+import torch
+import torch.nn.functional as F
+from gato_synthetic import SyntheticSampler
+
+from gato.model import GatoConfig, GatoModel, get_preset
+from gato.model.modeling_gato import continuous_value
+from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET, KIND_CONTINUOUS
+
+
+def _model(**kw) -> GatoModel:
+    torch.manual_seed(0)
+    return GatoModel(get_preset("debug", stochastic_depth=0.0, **kw)).eval()
+
+
+def _batch(seed=0, b=3, t=64, train=True):
+    return SyntheticSampler(seq_len=t, batch_size=b, seed=seed, train=train).batch_at(0)
+
+
+def test_continuous_value_is_the_bin_centre_and_zero_elsewhere():
+    tok = torch.tensor([[0, 5, CONTINUOUS_OFFSET, CONTINUOUS_OFFSET + 511, CONTINUOUS_OFFSET + 1023, 33024]])
+    v = continuous_value(tok)
+    step = 2.0 / CONTINUOUS_BINS
+    torch.testing.assert_close(v, torch.tensor([[0.0, 0.0, -1 + step / 2, -step / 2, 1 - step / 2, 0.0]]))
+
+
+def test_value_embedding_changes_only_continuous_tokens_embeddings():
+    batch = _batch()
+    plain, valued = _model(), _model(value_embedding=True)
+    missing = valued.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert missing == ["embed.value_dir.weight"]  # the only new parameters
+    valued.embed.value_dir.weight.data.normal_()  # a non-trivial value term
+    with torch.no_grad():
+        a, b = plain.embed(batch), valued.embed(batch)
+    cont = batch["kind"] == KIND_CONTINUOUS
+    assert cont.any() and (~cont).any()
+    torch.testing.assert_close(a[~cont], b[~cont])
+    assert (a[cont] - b[cont]).abs().amax(-1).min() > 0  # every continuous token moved
+    # its value term is linear in the bin centre, per local observation position
+    expect = continuous_value(batch["tokens"])[cont].unsqueeze(-1) * valued.embed.value_dir(batch["obs_pos"][cont])
+    torch.testing.assert_close(b[cont] - a[cont], expect)
+
+
+def test_kind_embedding_separates_text_from_discrete_values_with_the_same_id():
+    model = _model(kind_embedding=True)
+    batch = {k: v[:1, :2].clone() for k, v in _batch().items() if k not in ("patches", "domain")}
+    batch["tokens"][:] = 3
+    batch["obs_pos"][:] = 0
+    batch["is_image"][:] = False
+    batch["is_action"][:] = False
+    batch["kind"] = torch.tensor([[0, 2]])  # text id 3, discrete value 3
+    batch["patches"] = torch.zeros(0, 3, 16, 16)
+    with torch.no_grad():
+        x = model.embed(batch)
+    assert not torch.allclose(x[0, 0], x[0, 1])
+    with pytest.raises(ValueError, match="kind"):
+        model.embed({k: v for k, v in batch.items() if k != "kind"})
+
+
+@pytest.mark.parametrize("kw", [dict(value_embedding=True), dict(kind_embedding=True, value_embedding=True)])
+def test_kv_cache_equals_recompute_with_the_additions(kw):
+    from test_model_kv_cache import columns
+
+    model = _model(**kw, n_layer=3)
+    batch = _batch(train=False, t=48)
+    t = batch["tokens"].shape[1]
+    with torch.no_grad():
+        full = model(batch, logits="all").logits
+        cache = model.new_cache(batch_size=3, max_len=t)
+        pre = model(columns(batch, 0, 20), cache=cache, logits="all").logits
+        torch.testing.assert_close(pre, full[:, :20], atol=1e-5, rtol=1e-5)
+        for i in range(20, t):
+            step = model(columns(batch, i, i + 1), cache=cache, logits="last").logits
+            torch.testing.assert_close(step, full[:, i], atol=1e-5, rtol=1e-5)
+
+
+def test_configs_without_the_new_fields_load_with_them_off(tmp_path):
+    model = _model()
+    model.save_pretrained(tmp_path)
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    for k in ("value_embedding", "kind_embedding", "continuous_label_sigma"):
+        cfg.pop(k)
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    loaded = GatoModel.from_pretrained(tmp_path)
+    c = loaded.config
+    assert not c.value_embedding and not c.kind_embedding and c.continuous_label_sigma == 0.0
+    batch = _batch(1)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(batch).loss, model(batch).loss)
+
+
+def _continuous_action_batch(model_seed=0):
+    batch = _batch(2)
+    sel = batch["loss_mask"][:, 1:]
+    tgt = batch["tokens"][:, 1:][sel]
+    act = batch["is_action"][:, 1:][sel]
+    cont = act & (tgt >= CONTINUOUS_OFFSET) & (tgt < CONTINUOUS_OFFSET + CONTINUOUS_BINS)
+    assert cont.any() and (~cont).any(), "the synthetic batch must hold continuous actions and other targets"
+    return batch, cont
+
+
+def test_histogram_loss_changes_only_continuous_action_targets_and_tends_to_one_hot():
+    batch, cont = _continuous_action_batch()
+    plain = _model()  # the label only changes the loss: same weights, no new parameters
+    soft = _model(continuous_label_sigma=8.0)
+    sharp = _model(continuous_label_sigma=0.05)
+    with torch.no_grad():
+        a, b, c = plain(batch).token_loss, soft(batch).token_loss, sharp(batch).token_loss
+    torch.testing.assert_close(a[~cont], b[~cont])
+    assert (a[cont] - b[cont]).abs().min() > 1e-4
+    torch.testing.assert_close(a, c, atol=1e-4, rtol=1e-4)  # a narrow Gaussian is the one-hot target
+
+
+def test_histogram_loss_prefers_a_prediction_near_the_logged_bin():
+    from gato.model.modeling_gato import _histogram_loss
+
+    v = 33025
+    near, far = torch.full((1, v), -30.0), torch.full((1, v), -30.0)
+    near[0, CONTINUOUS_OFFSET + 503] = 0.0  # 3 bins off the target 500
+    far[0, CONTINUOUS_OFFSET + 900] = 0.0
+    target = torch.tensor([500])
+    assert _histogram_loss(near, target, 8.0) < _histogram_loss(far, target, 8.0)
+    ce = F.cross_entropy(near, target + CONTINUOUS_OFFSET)
+    assert _histogram_loss(near, target, 8.0) < ce  # one-hot CE gives no credit for being 3 bins off
+
+
+def test_label_sigma_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="continuous_label_sigma"):
+        GatoConfig(continuous_label_sigma=-1.0)
