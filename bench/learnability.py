@@ -8,11 +8,11 @@ it a non-parametric floor on the same demonstrations: a 1-nearest-neighbour "ret
 expert's action at the closest stored, standardized observation; REGENT, Sridhar et al., ICLR 2025), on the
 same seeds and step cap, normalized with the same random and expert returns.
 
-Arms (``--arms``): comma-separated subsets of ``ve`` (value embedding), ``za`` (zero action inputs), ``ls``
-(a Gaussian label over neighbouring bins for continuous actions), ``ke`` (modality embedding), ``ot``
-(observation text as a target); ``base`` is the paper's literal reading (none of them). ``preset`` is the
-preset's defaults. Each arm of each task is a separate run in ``--work/runs``; a finished run or evaluation is
-reused when the bench is run again, so an interrupted bench continues.
+Arms (``--arms``): comma-separated subsets of ``ve`` (value embedding), ``vo`` (value-aware output rows),
+``za`` (zero action inputs), ``ls`` (a Gaussian label over neighbouring bins for continuous actions), ``ke``
+(modality embedding), ``ot`` (observation text as a target); ``base`` is the paper's literal reading (none of
+them); ``preset`` is the preset's defaults. Each arm of each task is a separate run in ``--work/runs``; a
+finished run or evaluation is reused when the bench is run again, so an interrupted bench continues.
 
     python bench/learnability.py --tasks control/CartPole-v1 metaworld/reach-v3 --arms preset,base --minutes 3
 
@@ -48,6 +48,7 @@ TASKS: dict[str, tuple[int, int | None]] = {
 }
 ARM_FLAGS = {
     "ve": "value_embedding",
+    "vo": "value_output",
     "za": "zero_action_inputs",
     "ls": "label_sigma",
     "ke": "kind_embedding",
@@ -78,7 +79,16 @@ def collect(task_id: str, data: Path, episodes: int) -> Path:
 
 
 def train_arm(
-    task_dir: Path, run: Path, arm: str, minutes: float, threads: int, precision: str, seq_len, batch
+    task_dir: Path,
+    run: Path,
+    arm: str,
+    minutes: float,
+    threads: int,
+    precision: str,
+    seq_len,
+    batch,
+    lr=None,
+    compile=False,
 ) -> dict:
     from gato.train.checkpoint import latest_checkpoint
     from gato.train.config import TrainConfig
@@ -104,6 +114,8 @@ def train_arm(
         progress=False,
         seq_len=seq_len,
         batch_size=batch,
+        lr=lr,
+        compile=compile,
         **arm_overrides(arm),
     )
     t0 = time.perf_counter()
@@ -140,6 +152,7 @@ def evaluate_arm(run: Path, data: Path, task_id: str, out: Path, episodes: int, 
                 seed=seed,
                 data=str(data),
                 max_steps=max_steps,
+                reference_episodes=10,  # only a capped task measures its references (under the same cap)
                 precision=precision,
             ),
             log=lambda *a: None,
@@ -228,8 +241,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--threads", type=int, default=2, help="torch threads")
     ap.add_argument("--seq-len", type=int, default=None, help="training sequence length (default: the preset's)")
     ap.add_argument("--batch-size", type=int, default=None, help="training batch size (default: the preset's)")
+    ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
+    ap.add_argument("--compile", action="store_true", help="gato train --compile (compiled blocks)")
     ap.add_argument("--precision", default="fp32", help="training and evaluation precision")
     ap.add_argument("--no-nn", action="store_true", help="skip the 1-nearest-neighbour floor")
+    ap.add_argument("--report", action="store_true", help="only print the table of every finished run in --work")
     args = ap.parse_args(argv)
     if args.minutes <= 0 or args.episodes < 1:
         ap.error("--minutes must be > 0 and --episodes >= 1")
@@ -238,6 +254,10 @@ def main(argv=None) -> dict:
     for a in arms:
         arm_overrides(a)
     work = Path(args.work)
+    if args.report:  # every finished run in --work, one table
+        rows = [json.loads(p.read_text()) for p in sorted(work.glob("runs/*/row.json"))]
+        print(markdown(rows, runs=True))
+        return {"bench": "learnability", "rows": rows, "machine": machine_info()}
     data = work / "data"
     rows = []
     for tid in tasks:
@@ -248,9 +268,20 @@ def main(argv=None) -> dict:
         for arm in arms:
             shape = f"__L{args.seq_len}" if args.seq_len else ""
             shape += f"__B{args.batch_size}" if args.batch_size else ""
+            shape += f"__lr{args.lr:g}" if args.lr else ""
+            shape += "__compiled" if args.compile else ""
             run = work / "runs" / f"{task_dir.name}__{arm}__{args.minutes:g}m{shape}"
             tr = train_arm(
-                task_dir, run, arm, args.minutes, args.threads, args.precision, args.seq_len, args.batch_size
+                task_dir,
+                run,
+                arm,
+                args.minutes,
+                args.threads,
+                args.precision,
+                args.seq_len,
+                args.batch_size,
+                args.lr,
+                args.compile,
             )
             ev = evaluate_arm(run, data, tid, run / "eval", args.episodes, args.seed, cap, args.precision)
             if floor is None and not args.no_nn:
@@ -274,6 +305,7 @@ def main(argv=None) -> dict:
                 "nn_states": floor and floor.get("states"),
             }
             rows.append(row)
+            (run / "row.json").write_text(json.dumps({**row, "run": run.name}))
             f = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
             print(
                 f"{tid:36s} {arm:10s} steps {tr['steps']:5d}  normalized {f(row['normalized']):>6s}  "
@@ -291,8 +323,26 @@ def main(argv=None) -> dict:
         "rows": rows,
         "machine": machine_info() | {"torch_threads": torch.get_num_threads()},
     }
+    md = work / "learnability.md"
+    md.write_text(markdown(rows) + "\n")
+    print(f"table: {md}")
     print(json.dumps(out))
     return out
+
+
+def markdown(rows: list[dict], runs: bool = False) -> str:
+    """One row per (task, arm): steps, tokens, normalized score, success, mean return, the 1-NN floor; with
+    ``runs`` the run directory's name too (it holds the budget and any non-default shape)."""
+    f = lambda v, p=1: "–" if v is None else f"{v:.{p}f}"  # noqa: E731
+    head = "| task | arm | steps | tokens | normalized | success | return | 1-NN normalized |"
+    lines = [head + (" run |" if runs else ""), "|---|---|---|---|---|---|---|---|" + ("---|" if runs else "")]
+    for r in rows:
+        lines.append(
+            f"| {r['task']} | {r['arm']} | {r['steps']} | {r['tokens']:,} | {f(r['normalized'])} | "
+            f"{f(r['success_rate'], 2)} | {f(r['mean_return'], 2)} | {f(r['nn_normalized'])} |"
+            + (f" `{r.get('run', '')}` |" if runs else "")
+        )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -106,6 +106,9 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=50.0, help="timed seconds, both models interleaved")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    p.add_argument(
+        "--compile", action="store_true", help="also time Gato with its blocks compiled (gato train --compile)"
+    )
     args = p.parse_args()
     precision, precision_why = bench_precision(args.precision, "cpu")
     if args.threads:
@@ -125,11 +128,19 @@ def main() -> None:
 
         return run
 
-    times = measure(
-        {"gato": step(gato, lambda m, b: m(b).loss), "plain": step(plain, lambda m, b: m(b))},
-        batches,
-        args.seconds,
-    )
+    runs = {"gato": step(gato, lambda m, b: m(b).loss), "plain": step(plain, lambda m, b: m(b))}
+    compile_s = None
+    if args.compile:
+        import copy
+
+        compiled = copy.deepcopy(gato)
+        for block in compiled.blocks:
+            block.compile(dynamic=False)
+        runs["gato_compiled"] = step(compiled, lambda m, b: m(b).loss)
+        t0 = time.perf_counter()
+        runs["gato_compiled"](batches[0])  # the compilation, outside the timed steps
+        compile_s = time.perf_counter() - t0
+    times = measure(runs, batches, args.seconds)
     gato_s, plain_s = float(np.median(times["gato"])), float(np.median(times["plain"]))
     tokens = args.batch_size * args.seq_len
     trunk_params = sum(p.numel() for p in gato.blocks.parameters())
@@ -154,6 +165,15 @@ def main() -> None:
         f"{precision}_matmul_peak_gflops": round(peak, 1),
         "mfu": round(mfu, 4),
         "timed_steps": len(times["gato"]),
+        **(
+            {
+                "gato_compiled_tokens_per_s": round(tokens / float(np.median(times["gato_compiled"])), 1),
+                "compile_speedup": round(gato_s / float(np.median(times["gato_compiled"])), 3),
+                "compile_seconds": round(compile_s, 1),
+            }
+            if args.compile
+            else {}
+        ),
         "step_seconds": {k: [round(x, 3) for x in v] for k, v in times.items()},
         "machine": machine_info(),
     }
@@ -166,6 +186,12 @@ def main() -> None:
         f"MFU {mfu:.1%}: trunk {flops_per_token * tokens / gato_s / 1e9:.1f} GFLOP/s against a measured {precision} "
         f"matmul peak of {peak:.0f} GFLOP/s"
     )
+    if args.compile:
+        print(
+            f"compiled blocks: {result['gato_compiled_tokens_per_s']:.0f} tok/s, "
+            f"{result['compile_speedup']:.2f}x eager "
+            f"(compilation {compile_s:.0f} s, once per process)"
+        )
     print(json.dumps(result))
 
 

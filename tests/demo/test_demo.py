@@ -33,7 +33,8 @@ def test_short_demo_end_to_end(tmp_path):
     assert steps[-1] > 20  # trained past the debug preset's 20 warm-up steps
     assert {"collect", "train (first half)", "train (resumed, second half)", "evaluate"} <= set(cfg.timings)
     lrs = [json.loads(line)["lr"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
-    assert lrs[-1] < 0.2 * max(lrs)  # the time schedule ends near its floor (a tenth of the peak)
+    peak = lrs.index(max(lrs))  # on the clock: the learning rate only falls after its warm-up
+    assert lrs[-1] < max(lrs) and all(a >= b for a, b in zip(lrs[peak:], lrs[peak + 1 :]))
     assert "## Per domain" in text and "control" in text
     assert "| task | episodes | mean length |" in text  # the per-task table `gato eval-merge --markdown` prints
     assert (out / "training_loss.png").stat().st_size > 0 and "![training loss](training_loss.png)" in text

@@ -61,7 +61,9 @@ def test_kind_embedding_separates_text_from_discrete_values_with_the_same_id():
         model.embed({k: v for k, v in batch.items() if k != "kind"})
 
 
-@pytest.mark.parametrize("kw", [dict(value_embedding=True), dict(kind_embedding=True, value_embedding=True)])
+@pytest.mark.parametrize(
+    "kw", [dict(value_embedding=True), dict(kind_embedding=True, value_embedding=True, value_output=True)]
+)
 def test_kv_cache_equals_recompute_with_the_additions(kw):
     from test_model_kv_cache import columns
 
@@ -131,3 +133,17 @@ def test_histogram_loss_prefers_a_prediction_near_the_logged_bin():
 def test_label_sigma_out_of_range_is_refused():
     with pytest.raises(ValueError, match="continuous_label_sigma"):
         GatoConfig(continuous_label_sigma=-1.0)
+
+
+def test_value_output_changes_only_continuous_logits_and_vocab_range_slices_agree():
+    plain, valued = _model(), _model(value_output=True)
+    valued.load_state_dict(plain.state_dict(), strict=False)
+    batch = _batch(train=False)
+    lo, hi = CONTINUOUS_OFFSET, CONTINUOUS_OFFSET + CONTINUOUS_BINS
+    with torch.no_grad():
+        a, b = plain(batch, logits="all").logits, valued(batch, logits="all").logits
+        torch.testing.assert_close(a[..., :lo], b[..., :lo])
+        torch.testing.assert_close(a[..., hi:], b[..., hi:])
+        assert (a[..., lo:hi] - b[..., lo:hi]).abs().max() > 1e-4
+        last = valued(batch, logits="last", vocab_range=(lo + 10, lo + 50)).logits
+        torch.testing.assert_close(last, b[:, -1, lo + 10 : lo + 50], atol=1e-5, rtol=1e-5)

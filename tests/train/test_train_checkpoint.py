@@ -181,3 +181,15 @@ def test_model_option_flags_parse_both_ways():
     assert unset.value_embedding is None and unset.zero_action_inputs is None and unset.obs_text_targets is None
     with pytest.raises(ValueError, match="--label-sigma"):
         TrainConfig(out="r", preset="debug", label_sigma=-1.0).resolved()
+
+
+@pytest.mark.slow
+def test_compiled_training_checkpoints_load_into_the_eager_model(tmp_path):
+    """--compile compiles the blocks in place: the checkpoint's names and weights are the eager model's."""
+    train(_cfg(tmp_path / "c", steps=3, compile=True, stochastic_depth=0.0), _sampler())
+    train(_cfg(tmp_path / "e", steps=3, stochastic_depth=0.0), _sampler())
+    compiled = GatoModel.from_pretrained(tmp_path / "c" / "checkpoint-3").eval()
+    eager = GatoModel.from_pretrained(tmp_path / "e" / "checkpoint-3").eval()
+    batch = _sampler().batch_at(9)
+    with torch.no_grad():
+        torch.testing.assert_close(compiled(batch).loss, eager(batch).loss, atol=2e-3, rtol=2e-3)

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gato.cli import main as gato
+from gato.utils.seeds import EVAL_SEED_BASE
 
 DEFAULT_TASKS = (
     "babyai/BabyAI-GoToRedBallGrey-v0",
@@ -43,7 +44,7 @@ class DemoConfig:
     tasks: tuple[str, ...] = DEFAULT_TASKS
     """control tasks of the suite (text and captions are added by the vision-language stage)"""
     episodes: int = 0
-    """expert episodes collected per task (0: scaled to the budget)"""
+    """expert episodes collected per task (0: scaled to the budget); BabyAI tasks get 10 times as many"""
     eval_episodes: int = 0
     """evaluation episodes per task (0: scaled to the budget)"""
     text_sources: str = "shakespeare,python-docs,python-code"
@@ -84,7 +85,9 @@ def _metrics(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
 
 
-TRAIN_SHARE = 0.55
+TRAIN_SHARE = 0.6
+BABYAI_EPISODE_FACTOR = 10
+DEMO_SEQ_LEN = 512
 """Fraction of the budget left after collection that training takes; evaluation and the report get the rest."""
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
 """What a demo directory holds (``calibration``: written by demos before session 9): ``--fresh`` deletes a
@@ -142,9 +145,14 @@ def run_demo(cfg: DemoConfig) -> Path:
     t_start = time.perf_counter()
 
     with Stage(cfg, "collect"):
-        argv = ["collect", *cfg.tasks, "--episodes", str(episodes), "--out", str(data), "--workers", "2"]
-        argv += ["--random-episodes", str(max(3, episodes // 2)), "--seed", str(cfg.seed)]
-        _check(gato(argv), "collection")
+        # BabyAI's bot is cheap (hundreds of episodes/s) and its grids need many states to generalize from, so its
+        # tasks get BABYAI_EPISODE_FACTOR times the episodes of the others
+        many = [t for t in cfg.tasks if t.startswith("babyai/")]
+        for tasks, n in ((many, episodes * BABYAI_EPISODE_FACTOR), ([t for t in cfg.tasks if t not in many], episodes)):
+            if tasks:
+                argv = ["collect", *tasks, "--episodes", str(n), "--out", str(data), "--workers", "2"]
+                argv += ["--random-episodes", str(max(3, episodes // 2)), "--seed", str(cfg.seed)]
+                _check(gato(argv), "collection")
     with Stage(cfg, "vision-language data"):
         from gato.vl.build import main as vl_build
 
@@ -153,8 +161,11 @@ def run_demo(cfg: DemoConfig) -> Path:
         argv += ["--text-sources", cfg.text_sources, "--vocab-size", "4000" if scale < 0.5 else "8000"]
         _check(vl_build(argv), "vision-language data")
     tokenizer = data / "tokenizer" / "tokenizer.model"
+    # 512-token windows hold three BabyAI timesteps (~157 tokens each) and cost less attention than 1024; text and
+    # vision weigh half a control domain, since the demo's scores are the control tasks'
     common = ["--preset", cfg.preset, "--data", str(data), "--seed", str(cfg.seed), "--tokenizer", str(tokenizer),
-              "--log-every", "5", "--num-threads", "2", "--precision", train_prec]  # fmt: skip
+              "--log-every", "5", "--num-threads", "2", "--precision", train_prec, "--seq-len", str(DEMO_SEQ_LEN),
+              "--domain-weights", "text=0.5", "vision=0.5"]  # fmt: skip
 
     train_s = max(30.0, TRAIN_SHARE * (budget_s - (time.perf_counter() - t_start)))
     # The time schedule (gato train --schedule time) spans the cosine over the training minutes, so the run
@@ -174,11 +185,10 @@ def run_demo(cfg: DemoConfig) -> Path:
         # a rerun evaluates the checkpoint it just trained: an earlier run's episode journal is of other weights
         # (gato eval would refuse it), and this evaluation takes minutes, so there is nothing worth resuming
         shutil.rmtree(ev, ignore_errors=True)
-        # seeds seed + 10_000 + i: apart from collection's seed + i (by default the demo collects far fewer than
-        # 10,000 episodes; gato eval warns if they ever met) and the same as earlier demos', so scores compare
+        # seeds EVAL_SEED_BASE + seed + i, apart from collection's seed + i (gato.utils.seeds)
         _check(gato(["eval", "--checkpoint", str(run), "--tasks", *cfg.tasks, "--episodes", str(eval_episodes),
                      "--data", str(data), "--out", str(ev), "--batch", str(batch), "--envs-per-worker", "4",
-                     "--seed", str(cfg.seed + 10_000), "--precision", eval_prec]), "evaluation")  # fmt: skip
+                     "--seed", str(EVAL_SEED_BASE + cfg.seed), "--precision", eval_prec]), "evaluation")  # fmt: skip
     with Stage(cfg, "vision-language samples"):
         from gato.vl.samples import demo_samples
 

@@ -40,14 +40,19 @@ def kept_expert_factory(task: str, privileged: bool = False):
 
 @functools.cache
 def bf16_nature_cnn_class():
-    """SB3's NatureCNN under bf16 autocast on CPU, returning float32 features (see :mod:`gato.experts.zoo`); built
-    on first use so that importing this module does not import torch."""
+    """SB3's NatureCNN under bf16 autocast on a CPU that runs bf16 natively (AMX or AVX512-BF16; elsewhere bf16 is
+    emulated and ~10x slower, so it runs in fp32), returning float32 features (see :mod:`gato.experts.zoo`);
+    built on first use so that importing this module does not import torch."""
     import torch
     from stable_baselines3.common.torch_layers import NatureCNN
 
+    from gato.utils.precision import resolve_precision
+
+    native_bf16 = resolve_precision("auto", "cpu")[0] == "bf16"
+
     class BF16NatureCNN(NatureCNN):
         def forward(self, observations: torch.Tensor) -> torch.Tensor:
-            if observations.device.type != "cpu":
+            if observations.device.type != "cpu" or not native_bf16:
                 return super().forward(observations)
             with torch.autocast("cpu", dtype=torch.bfloat16):
                 return super().forward(observations).float()

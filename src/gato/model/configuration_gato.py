@@ -10,8 +10,8 @@ counted once; ``trunk`` = transformer blocks only):
 preset          blocks  heads  width  FFN    kv    total          trunk
 ==============  ======  =====  =====  =====  ====  =============  =============
 ``debug``       2       2      32     64     16    1,139,456      21,312
-``tiny``        4       4      128    512    32    5,469,088      1,057,280
-``small``       6       5      320    1280   64    21,083,136     9,863,040
+``tiny``        4       4      128    512    32    5,534,752      1,057,280
+``small``       6       5      320    1280   64    21,247,296     9,863,040
 ``gato-79m``    8       24     768    3072   32    103,433,088    75,601,920
 ``gato-364m``   12      12     1536   6144   128   508,658,304    453,298,176
 ``gato-1.18b``  24      16     2048   8192   128   1,685,161,088  1,611,448,320
@@ -83,6 +83,11 @@ class GatoConfig:
     vocabulary and loss stay the paper's; a lookup row alone knows nothing of its bin's magnitude, so the model
     cannot interpolate between bins it has rarely seen (``docs/design.md``, measured). False: the paper's
     lookup only, and the configs saved before the field existed."""
+    value_output: bool = False
+    """Add ``c u + c^2 v`` (``c`` the bin's centre value, ``u, v`` learned) to each continuous bin's output row
+    (the tied lookup row), so the logits over an action's 1024 bins hold a parabola in the value whose peak the
+    model places linearly (a lookup row alone knows nothing of its neighbours). Ids and the loss stay the
+    paper's. False: the paper's tied output, and the configs saved before the field existed."""
     kind_embedding: bool = False
     """Add a learned modality embedding (text, image, discrete, continuous, separator) to every token. The paper
     lets discrete values reuse text ids [0, 1024), so a grid cell's value 3 and the text piece 3 share one row;
@@ -152,10 +157,15 @@ class GatoConfig:
         return cls.from_dict(json.loads(p.read_text()))
 
 
+_CPU = dict(value_embedding=True)
 PRESETS: dict[str, GatoConfig] = {
     "debug": GatoConfig(name="debug", n_layer=2, n_head=2, d_model=32, d_ff=64, head_dim=16, patch_channels=32),
-    "tiny": GatoConfig(name="tiny", n_layer=4, n_head=4, d_model=128, d_ff=512, head_dim=32, patch_channels=32),
-    "small": GatoConfig(name="small", n_layer=6, n_head=5, d_model=320, d_ff=1280, head_dim=64, patch_channels=64),
+    # the CPU presets add the value embedding (CartPole alone, 3 minutes: 12.1 normalized without, 99.6 with;
+    # docs/design.md); debug stays the paper's reading for its golden losses
+    "tiny": GatoConfig(name="tiny", n_layer=4, n_head=4, d_model=128, d_ff=512, head_dim=32, patch_channels=32, **_CPU),
+    "small": GatoConfig(
+        name="small", n_layer=6, n_head=5, d_model=320, d_ff=1280, head_dim=64, patch_channels=64, **_CPU
+    ),
     # Table C.1
     "gato-79m": GatoConfig(
         name="gato-79m", n_layer=8, n_head=24, d_model=768, d_ff=3072, head_dim=32, patch_channels=128

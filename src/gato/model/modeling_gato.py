@@ -231,6 +231,7 @@ class GatoModel(nn.Module):
         self.embed = GatoEmbedding(config)
         self.blocks = nn.ModuleList([Block(config) for _ in range(config.n_layer)])
         self.ln_f = nn.LayerNorm(config.d_model, eps=config.layer_norm_eps)
+        self.value_out = nn.Linear(2, config.d_model, bias=False) if config.value_output else None  # (c, c^2) -> D
         self.apply(self._init_weights)
         for name, p in self.named_parameters():  # GPT-2 scaled init of residual projections
             if name.endswith(("attn.proj.weight", "mlp.proj.weight")):
@@ -274,7 +275,7 @@ class GatoModel(nn.Module):
         if cache is not None:
             cache.commit(t)
         h = self.ln_f(x)  # (B, T, D)
-        w = self.embed.wte.weight  # (V, D), tied output layer
+        w = self.output_weight()  # (V, D), tied to the input lookup
         out = GatoOutput()
         if vocab_range is not None:
             a, b = vocab_range
@@ -321,6 +322,19 @@ class GatoModel(nn.Module):
         out.num_targets = n
         out.token_loss = token_loss.detach()
         out.target_index = idx + torch.tensor([0, 1], device=idx.device)  # (b, t+1): the target's position
+
+    def output_weight(self) -> torch.Tensor:
+        """The output layer (V, D): the input lookup table (tied, §2.2), plus with ``config.value_output`` the
+        term ``c u + c^2 v`` on each continuous bin's row (``c`` its centre value, ``u, v`` learned): a hidden
+        state ``h`` then adds ``(h.u) c + (h.v) c^2`` to the bins' logits, a parabola in the value whose peak
+        ``-(h.u) / 2(h.v)`` the model places linearly (the log of a Gaussian over bins is such a parabola)."""
+        w = self.embed.wte.weight  # (V, D)
+        if self.value_out is None:
+            return w
+        c = -1.0 + (torch.arange(CONTINUOUS_BINS, device=w.device, dtype=torch.float32) + 0.5) * (2 / CONTINUOUS_BINS)
+        rows = self.value_out(torch.stack([c, c * c], dim=-1)).to(w.dtype)  # (K, D)
+        lo, hi = CONTINUOUS_OFFSET, CONTINUOUS_OFFSET + CONTINUOUS_BINS
+        return torch.cat([w[:lo], w[lo:hi] + rows, w[hi:]])
 
     # ---- inference helpers ---------------------------------------------------------------------------
     def new_cache(self, batch_size: int, max_len: int, *, dtype=None, device=None) -> KVCache:

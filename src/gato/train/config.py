@@ -26,8 +26,10 @@ def _f(default, help: str, **kw):
 _PAPER = dict(warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024, obs_text_targets=True)
 PRESET_DEFAULTS: dict[str, dict] = {
     "debug": dict(lr=1e-3, warmup_steps=20, decay_steps=None, batch_size=4, seq_len=128, obs_text_targets=True),
-    "tiny": dict(lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=True),
-    "small": dict(lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=True),
+    # textual observations are inputs only on the CPU presets: as targets they cut BabyAI GoToRedBall from 31.9
+    # to 0.7 normalized (bench/learnability.py, docs/design.md)
+    "tiny": dict(lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False),
+    "small": dict(lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False),
     # Appendix D / table D.1: warm-up 15k steps from 1e-7, cosine decay by 10x over 1M steps, batch 512 x 1024
     "gato-79m": dict(lr=1e-4, **_PAPER),
     "gato-364m": dict(lr=2e-4, **_PAPER),
@@ -83,6 +85,10 @@ class TrainConfig:
         None, "continuous tokens add a learned linear term of their bin's value (config.value_embedding) "
         "(default: preset, or the checkpoint's)", negatable=True,
     )  # fmt: skip
+    value_output: bool | None = _f(
+        None, "continuous bins' output rows add a learned Fourier function of their value (config.value_output) "
+        "(default: preset, or the checkpoint's)", negatable=True,
+    )  # fmt: skip
     kind_embedding: bool | None = _f(
         None, "add a learned modality embedding per token kind (config.kind_embedding) (default: preset, or the "
         "checkpoint's)", negatable=True,
@@ -106,6 +112,10 @@ class TrainConfig:
         "fp32 elsewhere), bf16 or fp32", choices=PRECISIONS,
     )  # fmt: skip
     device: str = _f("auto", "auto, cpu or cuda")
+    compile: bool = _f(
+        False, "compile each transformer block with torch.compile (fixed shapes; the first step pays ~30 s of "
+        "compilation; bench/train_throughput.py --compile measures the gain)",
+    )  # fmt: skip
     peak_flops: float | None = _f(None, "peak FLOP/s per device for MFU (default: 1.97e12 bf16 on CPU)")
     num_threads: int = _f(0, "torch CPU threads per process (0: PyTorch's default; shared cores run faster with fewer)")
     progress: bool = _f(True, "show a tqdm progress bar (rank 0)", negatable=True)

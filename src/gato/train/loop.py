@@ -71,7 +71,8 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
     elif cfg.finetune:
         changes["stochastic_depth"] = 0.0  # appendix E: dropout only
     for flag, key in (("zero_action_inputs", "zero_action_inputs"), ("value_embedding", "value_embedding"),
-                      ("kind_embedding", "kind_embedding"), ("label_sigma", "continuous_label_sigma")):  # fmt: skip
+                      ("value_output", "value_output"), ("kind_embedding", "kind_embedding"),
+                      ("label_sigma", "continuous_label_sigma")):  # fmt: skip
         if getattr(cfg, flag) is not None:  # None keeps the preset's (or the checkpoint's) value
             changes[key] = getattr(cfg, flag)
     if cfg.no_rope:
@@ -136,6 +137,9 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     else:
         model = GatoModel(mc)
     model.to(info.device)
+    if cfg.compile:  # in place: parameter names, checkpoints and the optimizer see the eager modules
+        for block in model.blocks:
+            block.compile(dynamic=False)
     torch.manual_seed(cfg.seed + 1 + info.rank)  # dropout / stochastic depth draws differ per rank
     if sampler is None:
         sampler = build_sampler(cfg, info, _load_tokenizer(cfg, resume_dir))

@@ -1,0 +1,48 @@
+"""bench/learnability.py's pieces: arm names map to the right training flags, and the 1-nearest-neighbour floor
+replays the expert on the states it stored (so a failing floor is the task's, not the lookup's)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BENCH = Path(__file__).resolve().parents[2] / "bench"
+if str(BENCH) not in sys.path:
+    sys.path.insert(0, str(BENCH))
+
+import learnability as lb  # noqa: E402
+
+
+def test_arms_map_to_training_flags():
+    assert lb.arm_overrides("preset") == {}
+    base = lb.arm_overrides("base")
+    assert not any(v for k, v in base.items() if k != "label_sigma") and base["label_sigma"] == 0.0
+    ve_za = lb.arm_overrides("ve+za")
+    assert ve_za["value_embedding"] and ve_za["zero_action_inputs"] and not ve_za["obs_text_targets"]
+    assert lb.arm_overrides("ls")["label_sigma"] == lb.LABEL_SIGMA
+    with pytest.raises(ValueError, match="unknown part"):
+        lb.arm_overrides("ve+bogus")
+
+
+def test_nearest_neighbour_returns_the_stored_expert_action(tmp_path):
+    from gato.data.collect import collect_task
+    from gato.data.store import load_episodes
+
+    collect_task("control/CartPole-v1", tmp_path, episodes=2, seed=0, workers=1, progress=False)
+    task_dir = tmp_path / "control__CartPole-v1"
+    nn = lb.NearestNeighbour(task_dir)
+    ep = load_episodes(task_dir).episodes[0]
+    for t in (0, 5, 17):
+        assert nn.act(ep.observations[""][t]) == int(np.asarray(ep.actions[""][t]))
+    assert nn.states == sum(e.length for e in load_episodes(task_dir).episodes)
+
+
+def test_markdown_table_has_one_row_per_run():
+    row = dict(task="control/CartPole-v1", arm="ve", steps=3, tokens=6144, normalized=99.5, success_rate=None,
+               mean_return=498.0, nn_normalized=95.6)  # fmt: skip
+    table = lb.markdown([row, {**row, "arm": "base", "normalized": None}])
+    lines = table.splitlines()
+    assert len(lines) == 4 and "| ve | 3 | 6,144 | 99.5 | – | 498.00 | 95.6 |" in lines[2] and "| – |" in lines[3]
