@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
+
+# Property tests check values, not speed: a loaded 2-core machine (or CI) can take a first example past
+# hypothesis' 200 ms deadline, which it then reports as a flaky failure.
+settings.register_profile("gato", deadline=None)
+settings.load_profile("gato")
 
 
 @pytest.fixture

@@ -30,7 +30,8 @@ def test_short_demo_end_to_end(tmp_path):
     latest = latest_checkpoint(out / "run")
     assert latest is not None and latest.name == f"checkpoint-{steps[-1]}"
     assert len(list((out / "run").glob("checkpoint-*"))) >= 2  # one per half at least
-    assert steps[-1] > 20  # trained past the debug preset's 20 warm-up steps
+    # on the clock the step count depends on the machine's load; the warm-up ends at 5% of the budget at the latest
+    assert steps[-1] >= 4
     assert {"collect", "train (first half)", "train (resumed, second half)", "evaluate"} <= set(cfg.timings)
     lrs = [json.loads(line)["lr"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
     peak = lrs.index(max(lrs))  # on the clock: the learning rate only falls after its warm-up

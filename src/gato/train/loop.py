@@ -192,7 +192,13 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
         )
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=cfg.steps, initial=start, disable=not (info.is_main and cfg.progress), dynamic_ncols=True)
+    show = info.is_main and cfg.progress
+    if budget_s is not None:  # on the clock the step count is open-ended: the bar counts training seconds
+        fmt = "{l_bar}{bar}| {n:.0f}/{total:.0f} s of training{postfix}"
+        bar = tqdm(total=round(budget_s), initial=min(round(prior_s), round(budget_s)), disable=not show,
+                   dynamic_ncols=True, bar_format=fmt)  # fmt: skip
+    else:
+        bar = tqdm(total=cfg.steps, initial=start, disable=not show, dynamic_ncols=True)
     history: list[dict] = []
     t_last, tokens_since, flops_since = time.perf_counter(), 0, 0.0
     t0 = time.perf_counter()
@@ -247,7 +253,10 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
             history.append({"step": step + 1, "loss": loss_global})
             tokens_since += b * t * info.world_size
             flops_since += unwrap(wrapped).flops_per_step(b * t * info.world_size, t, int(n_global))
-            bar.update(1)
+            if budget_s is None:
+                bar.update(1)
+            else:
+                bar.update(min(prior_s + time.perf_counter() - t0, budget_s) - bar.n)
 
             done = step + 1
             out_of_time = False
@@ -267,6 +276,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
                 tokens_since, flops_since = 0, 0.0
                 writer.write(record)
                 bar.set_postfix(
+                    step=done,
                     loss=f"{record['loss']:.4f}",
                     tok_s=f"{record['tokens_per_s']:.0f}",
                     **({"mfu": f"{record['mfu']:.1%}"} if "mfu" in record else {}),
