@@ -195,7 +195,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     show = info.is_main and cfg.progress
     if budget_s is not None:  # on the clock the step count is open-ended: the bar counts training seconds
         fmt = "{l_bar}{bar}| {n:.0f}/{total:.0f} s of training{postfix}"
-        bar = tqdm(total=round(budget_s), initial=min(round(prior_s), round(budget_s)), disable=not show,
+        bar = tqdm(total=budget_s, initial=min(prior_s, budget_s), disable=not show,
                    dynamic_ncols=True, bar_format=fmt)  # fmt: skip
     else:
         bar = tqdm(total=cfg.steps, initial=start, disable=not show, dynamic_ncols=True)
