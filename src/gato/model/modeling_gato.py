@@ -331,9 +331,9 @@ class GatoModel(nn.Module):
         w = self.embed.wte.weight  # (V, D)
         if self.value_out is None:
             return w
-        c = -1.0 + (torch.arange(CONTINUOUS_BINS, device=w.device, dtype=torch.float32) + 0.5) * (2 / CONTINUOUS_BINS)
-        rows = self.value_out(torch.stack([c, c * c], dim=-1)).to(w.dtype)  # (K, D)
         lo, hi = CONTINUOUS_OFFSET, CONTINUOUS_OFFSET + CONTINUOUS_BINS
+        c = continuous_value(torch.arange(lo, hi, device=w.device))  # (K,)
+        rows = self.value_out(torch.stack([c, c * c], dim=-1)).to(w.dtype)  # (K, D)
         return torch.cat([w[:lo], w[lo:hi] + rows, w[hi:]])
 
     # ---- inference helpers ---------------------------------------------------------------------------

@@ -25,7 +25,7 @@ from gato.train import checkpoint as ckpt_io
 from gato.train.config import TrainConfig
 from gato.train.distributed import DistInfo, all_reduce_sum, cleanup, init_distributed, unwrap, wrap_model
 from gato.train.metrics import LossStats, MetricsWriter, default_peak_flops
-from gato.train.optim import WARMUP_START_LR, build_optimizer, lr_at, lr_at_fraction, set_lr
+from gato.train.optim import build_optimizer, lr_at, lr_at_fraction, set_lr, warmup_lr
 from gato.utils.precision import precision_line, resolve_precision
 
 TIME_WARMUP_FRACTION = 0.05  # the time schedule's warm-up ends after warmup_steps or 5% of the budget
@@ -221,7 +221,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
                     else max(step / max(cfg.warmup_steps, 1e-9), now_s / (TIME_WARMUP_FRACTION * budget_s))
                 )
                 if ramp < 1.0:
-                    lr = WARMUP_START_LR + (cfg.lr - WARMUP_START_LR) * ramp
+                    lr = warmup_lr(ramp, cfg.lr)
                 else:
                     warm_end_s = now_s if warm_end_s is None else warm_end_s
                     lr = lr_at_fraction((now_s - warm_end_s) / max(budget_s - warm_end_s, 1e-9), **schedule)

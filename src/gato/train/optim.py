@@ -54,11 +54,16 @@ def lr_at(
     if constant:
         return max_lr
     if step < warmup_steps:
-        return WARMUP_START_LR + (max_lr - WARMUP_START_LR) * step / warmup_steps
+        return warmup_lr(step / warmup_steps, max_lr)
     span = max(decay_steps - warmup_steps, 1)
     progress = min((step - warmup_steps) / span, 1.0)
     floor = max_lr * min_lr_ratio
     return floor + 0.5 * (max_lr - floor) * (1.0 + math.cos(math.pi * progress))
+
+
+def warmup_lr(ramp: float, max_lr: float) -> float:
+    """The linear warm-up from 1e-7 to ``max_lr`` at ``ramp`` in [0, 1] (steps, or the time schedule's time)."""
+    return WARMUP_START_LR + (max_lr - WARMUP_START_LR) * ramp
 
 
 def lr_at_fraction(fraction: float, *, max_lr: float, min_lr_ratio: float, constant: bool, **_unused) -> float:
