@@ -10,9 +10,10 @@ same seeds and step cap, normalized with the same random and expert returns.
 
 Arms (``--arms``): comma-separated subsets of ``ve`` (value embedding), ``vo`` (value-aware output rows),
 ``za`` (zero action inputs), ``ls`` (a Gaussian label over neighbouring bins for continuous actions), ``ke``
-(modality embedding), ``ot`` (observation text as a target); ``base`` is the paper's literal reading (none of
-them); ``preset`` is the preset's defaults. Each arm of each task is a separate run in ``--work/runs``; a
-finished run or evaluation is reused when the bench is run again, so an interrupted bench continues.
+(modality embedding), ``ot`` (observation text as a target), ``pk`` (packed windows); ``base`` is the paper's
+literal reading (none of them); ``preset`` is the preset's defaults. Each arm of each task is a separate run in
+``--work/runs``; a finished run or evaluation is reused when the bench is run again, so an interrupted bench
+continues. ``--decodes`` evaluates each run with several greedy decodes of continuous actions.
 
     python bench/learnability.py --tasks control/CartPole-v1 metaworld/reach-v3 --arms preset,base --minutes 3
 
@@ -53,6 +54,7 @@ ARM_FLAGS = {
     "ls": "label_sigma",
     "ke": "kind_embedding",
     "ot": "obs_text_targets",
+    "pk": "pack",
 }
 LABEL_SIGMA = 8.0
 
@@ -137,7 +139,8 @@ def train_arm(
     return out
 
 
-def evaluate_arm(run: Path, data: Path, task_id: str, out: Path, episodes: int, seed: int, max_steps, precision):
+def evaluate_arm(run: Path, data: Path, task_id: str, out: Path, episodes: int, seed: int, max_steps, precision,
+                 decode: str = "mode"):  # fmt: skip
     from gato.evaluate.suite import SuiteConfig, run_suite
 
     info_path = out / "eval_info.json"
@@ -154,6 +157,7 @@ def evaluate_arm(run: Path, data: Path, task_id: str, out: Path, episodes: int, 
                 max_steps=max_steps,
                 reference_episodes=10,  # only a capped task measures its references (under the same cap)
                 precision=precision,
+                continuous_decode=decode,
             ),
             log=lambda *a: None,
         )
@@ -221,6 +225,19 @@ def nn_floor(task_id: str, task_dir: Path, episodes: int, seed: int, max_steps: 
     return {"mean_return": float(np.mean(returns)), "states": agent.states}
 
 
+def floor_of(floor, nn_path: Path, tid: str, task_dir: Path, ev: dict, args, cap):
+    """The 1-NN floor of a task (read from ``nn_path`` when measured before), None with ``--no-nn``."""
+    if floor is not None or args.no_nn:
+        return floor
+    if nn_path.is_file():
+        return json.loads(nn_path.read_text())
+    floor = nn_floor(tid, task_dir, args.episodes, args.seed, cap)
+    floor["normalized"] = normalized(floor["mean_return"], ev["random_return"], ev["expert_return"])
+    nn_path.parent.mkdir(parents=True, exist_ok=True)
+    nn_path.write_text(json.dumps(floor))
+    return floor
+
+
 def normalized(ret: float, rnd, exp):
     from gato.evaluate.report import normalized_score
 
@@ -244,6 +261,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
     ap.add_argument("--compile", action="store_true", help="gato train --compile (compiled blocks)")
     ap.add_argument("--precision", default="fp32", help="training and evaluation precision")
+    ap.add_argument(
+        "--decodes",
+        default="mode",
+        help="comma-separated greedy decodes of continuous actions to evaluate (mode, median, mean)",
+    )
     ap.add_argument("--no-nn", action="store_true", help="skip the 1-nearest-neighbour floor")
     ap.add_argument("--report", action="store_true", help="only print the table of every finished run in --work")
     args = ap.parse_args(argv)
@@ -253,9 +275,14 @@ def main(argv=None) -> dict:
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
     for a in arms:
         arm_overrides(a)
+    decodes = [d.strip() for d in args.decodes.split(",") if d.strip()]
+    from gato.evaluate.sampling import DECODES
+
+    if not decodes or set(decodes) - set(DECODES):
+        ap.error(f"--decodes: {args.decodes!r}; each one of {DECODES}")
     work = Path(args.work)
     if args.report:  # every finished run in --work, one table
-        rows = [json.loads(p.read_text()) for p in sorted(work.glob("runs/*/row.json"))]
+        rows = [json.loads(p.read_text()) for p in sorted(work.glob("runs/*/row*.json"))]
         print(markdown(rows, runs=True))
         return {"bench": "learnability", "rows": rows, "machine": machine_info()}
     data = work / "data"
@@ -283,35 +310,32 @@ def main(argv=None) -> dict:
                 args.lr,
                 args.compile,
             )
-            ev = evaluate_arm(run, data, tid, run / "eval", args.episodes, args.seed, cap, args.precision)
-            if floor is None and not args.no_nn:
-                if nn_path.is_file():
-                    floor = json.loads(nn_path.read_text())
-                else:
-                    floor = nn_floor(tid, task_dir, args.episodes, args.seed, cap)
-                    floor["normalized"] = normalized(floor["mean_return"], ev["random_return"], ev["expert_return"])
-                    nn_path.parent.mkdir(parents=True, exist_ok=True)
-                    nn_path.write_text(json.dumps(floor))
-            row = {
-                "task": tid,
-                "arm": arm,
-                **tr,
-                "normalized": ev.get("normalized_score"),
-                "mean_return": ev.get("mean_return"),
-                "random_return": ev.get("random_return"),
-                "expert_return": ev.get("expert_return"),
-                "success_rate": ev.get("success_rate"),
-                "nn_normalized": floor and floor.get("normalized"),
-                "nn_states": floor and floor.get("states"),
-            }
-            rows.append(row)
-            (run / "row.json").write_text(json.dumps({**row, "run": run.name}))
-            f = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
-            print(
-                f"{tid:36s} {arm:10s} steps {tr['steps']:5d}  normalized {f(row['normalized']):>6s}  "
-                f"return {f(row['mean_return']):>7s}  1-NN {f(row['nn_normalized']):>6s}",
-                flush=True,
-            )
+            for decode in decodes:
+                ev_dir = run / ("eval" if decode == "mode" else f"eval__{decode}")
+                ev = evaluate_arm(run, data, tid, ev_dir, args.episodes, args.seed, cap, args.precision, decode)
+                floor = floor_of(floor, nn_path, tid, task_dir, ev, args, cap)
+                label = arm if decode == "mode" else f"{arm}@{decode}"
+                row = {
+                    "task": tid,
+                    "arm": label,
+                    **tr,
+                    "normalized": ev.get("normalized_score"),
+                    "mean_return": ev.get("mean_return"),
+                    "random_return": ev.get("random_return"),
+                    "expert_return": ev.get("expert_return"),
+                    "success_rate": ev.get("success_rate"),
+                    "nn_normalized": floor and floor.get("normalized"),
+                    "nn_states": floor and floor.get("states"),
+                }
+                rows.append(row)
+                name = "row.json" if decode == "mode" else f"row__{decode}.json"
+                (run / name).write_text(json.dumps({**row, "run": run.name}))
+                f = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
+                print(
+                    f"{tid:36s} {label:10s} steps {tr['steps']:5d}  normalized {f(row['normalized']):>6s}  "
+                    f"return {f(row['mean_return']):>7s}  1-NN {f(row['nn_normalized']):>6s}",
+                    flush=True,
+                )
     import torch
 
     out = {

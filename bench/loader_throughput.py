@@ -8,6 +8,9 @@ The trainer rate is measured here with a ``gato.model`` preset (fwd + bwd + Adam
 auto: bf16 autocast where the CPU runs bf16 natively, else fp32)
 unless ``--no-model``; ``--trainer-tokens-per-s`` is the fallback (7000 tok/s: the tiny-model rate measured
 on this project's 2-core CPU machine). The ratio says how many trainer processes one loader keeps fed.
+Padding: the share of window tokens that are padding, per domain, for the literal sampler (episodes shorter than
+the window are padded) and for ``pack=True`` (the following episodes fill the window), over ``--batches``
+batches of each; the loader rate is measured with ``--pack`` (default on).
 The last line printed is one JSON object with every figure and the machine.
 """
 
@@ -107,6 +110,18 @@ def measure_model(preset: str, seq_len: int, batch_size: int, sampler, steps: in
     return batch_size * seq_len * len(times) / sum(times)
 
 
+def padding_by_domain(sampler, batches: int) -> dict[str, float]:
+    """Share of padding tokens per domain over ``batches`` batches."""
+    pad, tot = np.zeros(len(sampler.domains)), np.zeros(len(sampler.domains))
+    for i in range(batches):
+        b = sampler.batch(i)
+        rows_pad = (~b["valid"]).sum(1).numpy()
+        for d, n in zip(b["domain"].numpy(), rows_pad):
+            pad[d] += n
+            tot[d] += b["valid"].shape[1]
+    return {d: round(float(pad[k] / tot[k]), 4) for k, d in enumerate(sampler.domains) if tot[k]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", nargs="*", help="task dirs or parents (default: synthetic data)")
@@ -118,6 +133,7 @@ def main() -> None:
     ap.add_argument("--preset", default="tiny", help="model preset for the trainer-rate measurement")
     ap.add_argument("--model-steps", type=int, default=5)
     ap.add_argument("--no-model", action="store_true", help="do not measure a model; use --trainer-tokens-per-s")
+    ap.add_argument("--no-pack", dest="pack", action="store_false", help="time the unpacked sampler")
     ap.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"), help="of the trainer measurement")
     args = ap.parse_args()
     precision = None if args.no_model else bench_precision(args.precision, "cpu")[0]
@@ -127,8 +143,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         data = args.data or synthetic(Path(tmp), args.episodes)
         t0 = time.perf_counter()
-        sampler = MixtureSampler(data, seq_len=args.seq_len, batch_size=args.batch_size, seed=0)
+        sampler = MixtureSampler(data, seq_len=args.seq_len, batch_size=args.batch_size, seed=0, pack=args.pack)
         init_s = time.perf_counter() - t0
+        padding = {}
+        for pack in (False, True):
+            other = MixtureSampler(
+                data, seq_len=args.seq_len, batch_size=args.batch_size, seed=0, pack=pack,
+                text_tokenizer=sampler.text_tokenizer,
+            )  # fmt: skip
+            padding["packed" if pack else "unpacked"] = padding_by_domain(other, args.batches)
         stats = sampler.stats()
         sampler.next_batch()  # warm-up
         valid, t0 = 0, time.perf_counter()
@@ -145,6 +168,9 @@ def main() -> None:
     print(f"sampler init (load + tokenize): {init_s:.2f} s")
     print(f"loader: {loader:,.0f} tok/s ({valid / dt:,.0f} non-padding tok/s), {args.batches / dt:.1f} batches/s")
     print(f"trainer: {trainer:,.0f} tok/s ({source}); loader / trainer = {loader / trainer:.1f}x")
+    for dom in sampler.domains:
+        u, p = padding["unpacked"].get(dom), padding["packed"].get(dom)
+        print(f"padding {dom:12s} unpacked {100 * u:5.1f}%  packed {100 * p:5.1f}%" if u is not None else "")
     print(
         json.dumps(
             {
@@ -155,6 +181,8 @@ def main() -> None:
                 "trainer_tokens_per_s": round(trainer),
                 "trainer_source": source,
                 "ratio": round(loader / trainer, 2),
+                "pack": args.pack,
+                "padding_fraction": padding,
                 "seq_len": args.seq_len,
                 "batch_size": args.batch_size,
                 "data": args.data or "synthetic",

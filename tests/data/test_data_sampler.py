@@ -199,3 +199,63 @@ def test_observation_text_targets_can_be_dropped_keeping_documents_and_actions(t
 
 def torch_equal(a, b) -> bool:
     return bool((a == b).all())
+
+
+def test_packing_fills_short_windows_with_the_following_whole_episodes(data):
+    # episodes of domain "c" are 20 steps x (2 + 1 + 3) = 120 tokens, "a" 30 x 6 = 180: a 1024 window holds
+    # several; unpacked they are padded, packed the window is full and its tail is the next episodes in order
+    kw = dict(seq_len=1024, batch_size=16, seed=7)
+    loose = MixtureSampler([str(data)], **kw).next_batch()
+    packed_s = MixtureSampler([str(data)], pack=True, **kw)
+    assert (~loose["valid"]).float().mean() > 0.5
+    for p in packed_s.plan_batch(0):
+        task = packed_s.tasks[p.task]
+        n_eps = len(task.sequences)
+        assert p.prompt_length + p.length + sum(n for _, n in p.packed) == 1024  # no room left
+        assert [j for j, _ in p.packed] == [(p.episode + 1 + k) % n_eps for k in range(len(p.packed))]
+        assert all(n == len(task.sequences[j]) for j, n in p.packed[:-1])  # whole episodes but the last
+        built = packed_s.build(p)
+        tail = TokenSequence.concat([task.sequences[j][:n] for j, n in p.packed])
+        np.testing.assert_array_equal(built.tokens[-len(tail) :], tail.tokens)
+        np.testing.assert_array_equal(built.loss_mask[-len(tail) :], tail.loss_mask)
+    batch = packed_s.next_batch()
+    assert bool(batch["valid"].all())
+    assert batch["loss_mask"][batch["is_action"]].all()  # packed episodes' actions are targets
+    # a window that its episode fills alone takes nothing more; windows start at any boundary of their episode
+    small = MixtureSampler([str(data)], seq_len=64, batch_size=64, seed=7, pack=True, prompt_prob=0.0)
+    starts_near_end = 0
+    for p in small.plan_batch(0):
+        task = small.tasks[p.task]
+        n = len(task.sequences[p.episode])
+        assert p.start in set(task.starts[p.episode].tolist())
+        assert bool(p.packed) == (n - p.start < 64)
+        starts_near_end += n - p.start < 64
+    assert starts_near_end > 0
+
+
+def test_packing_covers_the_first_timesteps_as_often_as_the_rest(data):
+    # how often each timestep of domain "a" (5 episodes x 30 steps of 6 tokens) appears in a 120-token window:
+    # unpacked, the first and last steps are rare; packed (a ring of episodes) every step about equally
+    def coverage(pack):
+        s = MixtureSampler([str(data)], seq_len=120, batch_size=64, seed=1, pack=pack, prompt_prob=0.0,
+                           domain_weights={"a": 1, "b": 0, "c": 0})  # fmt: skip
+        hits = np.zeros(30)
+        for i in range(40):
+            for p in s.plan_batch(i):
+                pieces = [(p.start, p.length)] + [(0, n) for _, n in p.packed]
+                for start, length in pieces:
+                    t0, t1 = start // 6, -(-(start + length) // 6)
+                    hits[t0:t1] += 1
+        return hits / hits.mean()
+
+    loose, packed = coverage(False), coverage(True)
+    assert loose[0] < 0.2 and loose[15] > 1.2
+    assert 0.7 < packed.min() and packed.max() < 1.3
+
+
+def test_packing_leaves_text_streams_alone(tmp_path):
+    _text_task(tmp_path)
+    s = MixtureSampler([str(tmp_path)], seq_len=64, batch_size=8, seed=0, pack=True)
+    text = [t.task_id for t in s.tasks].index("text/docs")
+    for i in range(5):
+        assert all(not p.packed for p in s.plan_batch(i) if p.task == text)

@@ -82,3 +82,29 @@ def test_bad_ranges_and_temperature_are_rejected():
         sample_restricted(torch.zeros(1, 10), 0, 11)
     with pytest.raises(ValueError, match="temperature"):
         sample_restricted(torch.zeros(1, 10), 0, 5, temperature=-1.0)
+
+
+def test_continuous_decodes_pick_median_and_mean_on_marked_rows_only():
+    # mass 0.4 on id 0 (a saturated bin), 0.6 spread evenly over ids 5..9: the mode is 0, the median lies in
+    # the spread part (cumulative 0.52 at id 5), the mean between the two (4.2)
+    p = torch.zeros(2, 12)
+    p[:, 0] = 0.4
+    p[:, 5:10] = 0.12
+    logits = p.clamp_min(1e-12).log()
+    cont = torch.tensor([True, False])
+    mode = sample_restricted(logits, 0, 12, decode="mode", continuous=cont)
+    median = sample_restricted(logits, 0, 12, decode="median", continuous=cont)
+    mean = sample_restricted(logits, 0, 12, decode="mean", continuous=cont)
+    assert mode.tolist() == [0, 0]
+    assert median.tolist() == [5, 0]
+    assert mean.tolist() == [4, 0]
+    # offsets: the window starts at lo, ids stay inside [lo, hi) even when every logit is -inf
+    shifted = torch.cat([torch.full((2, 3), -1e9), logits], 1)
+    assert sample_restricted(shifted, 3, 15, decode="median", continuous=cont).tolist() == [8, 3]
+    dead = torch.full((1, 8), float("-inf"))
+    for decode in ("median", "mean"):
+        assert 2 <= int(sample_restricted(dead, 2, 6, decode=decode, continuous=True)) < 6
+    # sampling ignores the decode; an unknown decode is refused
+    assert sample_restricted(logits, 0, 12, temperature=1.0, decode="median", continuous=cont).shape == (2,)
+    with pytest.raises(ValueError, match="decode='middle'"):
+        sample_restricted(logits, 0, 12, decode="middle", continuous=cont)

@@ -14,6 +14,7 @@ HELP = "evaluate a checkpoint on control tasks: batched rollouts, expert-normali
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.evaluate.sampling import DECODES
     from gato.utils.precision import PRECISIONS
     from gato.utils.seeds import EVAL_SEED_BASE
 
@@ -28,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
            "gato collect trained on: 0 + i by default)")  # fmt: skip
     a("--data", default=None, help="dataset directory: prompts (kept demonstrations) and card.json returns")
     a("--temperature", type=float, default=0.0, help="0 = greedy; > 0 samples within each action token's range")
+    a("--continuous-decode", choices=DECODES, default="mode",
+      help="greedy point of a continuous action dimension's bin distribution: mode (argmax, the literal "
+           "greedy), median or mean (docs/design.md measures them)")  # fmt: skip
     a("--parallel-actions", nargs="*", default=None, metavar="PATTERN",
       help="sample all action tokens in one forward (appendix G; model trained with zero_action_inputs); "
            "no PATTERN = every task, else only tasks matching a glob")  # fmt: skip
@@ -59,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = SuiteConfig(
         checkpoint=args.checkpoint, tasks=args.tasks, episodes=args.episodes, out=args.out, batch=args.batch,
-        seed=args.seed, data=args.data, temperature=args.temperature, parallel_actions=args.parallel_actions,
+        seed=args.seed, data=args.data, temperature=args.temperature, continuous_decode=args.continuous_decode,
+        parallel_actions=args.parallel_actions,
         timeout_s=args.timeout_s, video=args.video, video_episodes=args.video_episodes,
         max_context=args.max_context, prompt_tokens=args.prompt_tokens, prompt_from=args.prompt_from,
         reference_episodes=args.reference_episodes, max_steps=args.max_steps, backend=args.backend,

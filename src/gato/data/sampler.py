@@ -23,6 +23,16 @@ independent streams):
    timestep takes that whole timestep; only a timestep longer than ``PROMPT_MAX_FRACTION * L`` makes it
    start mid-timestep). Text streams start anywhere.
 
+``pack=True`` (beyond the paper, which does not say what fills a window longer than its episode) reads a task
+as one ring of its episodes: the window starts at *any* timestep boundary of episode ``e`` and the rest of it is
+filled with the *following* episodes, whole and in order (``e + 1, e + 2, ...``, wrapping around, the same
+episode again for a task of one), the last one cut at the window's end. No window is padding (but a text
+stream's), and every timestep is seen about equally often: with windows that must fit inside an episode, a
+timestep ``k`` tokens after the episode's start is covered by ``k + 1`` of the possible starts and a middle one
+by ``L``, so the first steps of an episode (a swing-up, the approach to a goal) are seen up to ``L`` times less
+than the steady state that follows. An evaluation context has the same shape (a prompt episode, then the current
+one): episodes follow one another with nothing between them. ``pack=False`` is the literal reading.
+
 ``train`` goes to :func:`collate` (patch positions sampled from their intervals, else interval means,
 appendix C.3). Prompt tokens keep their loss masks (actions and text are targets in the prompt too).
 ``obs_text_targets=False`` removes textual observations (BabyAI's mission) from the targets, leaving actions
@@ -49,6 +59,7 @@ from gato.tokenizers.constants import KIND_TEXT
 from gato.tokenizers.sequence import TokenSequence, collate
 
 PROMPT_MAX_FRACTION = 0.5
+MAX_PACKED = 256  # episodes packed into one window at most (a task of many one-token episodes stays bounded)
 STATE_VERSION = 1
 
 
@@ -65,6 +76,7 @@ class SequencePlan:
     prompt_episode: int = -1
     prompt_start: int = 0
     prompt_length: int = 0
+    packed: tuple[tuple[int, int], ...] = ()  # (episode, tokens from its start) appended after the window
 
 
 def train_text_tokenizer(texts: list[str], vocab_size: int):
@@ -118,6 +130,7 @@ class MixtureSampler:
         domain_weights: dict[str, float] | None = None,
         text_vocab_size: int = 4000,
         obs_text_targets: bool = True,
+        pack: bool = False,
     ):
         if seq_len < 2 or batch_size < 1:
             raise ValueError(f"seq_len={seq_len} must be >= 2 and batch_size={batch_size} >= 1")
@@ -129,7 +142,7 @@ class MixtureSampler:
             data_dirs = [data_dirs]
         self.seq_len, self.batch_size, self.seed = int(seq_len), int(batch_size), int(seed)
         self.rank, self.world_size, self.train, self.prompt_prob = int(rank), int(world_size), bool(train), prompt_prob
-        self.obs_text_targets = bool(obs_text_targets)
+        self.obs_text_targets, self.pack = bool(obs_text_targets), bool(pack)
         dirs = find_task_dirs(data_dirs)
         cards = [read_card(d) for d in dirs]
         formats = [get_format(c, d) for c, d in zip(cards, dirs)]
@@ -188,9 +201,26 @@ class MixtureSampler:
                 prompt = dict(prompt_kind=kind, prompt_episode=j, prompt_start=ps, prompt_length=pl)
             budget = L - prompt["prompt_length"]
             n = len(task.sequences[e])
-            s = _pick_start(rng, task.starts[e], n, budget)
-            plans.append(SequencePlan(int(d), k, e, s, min(budget, n - s), **prompt))
+            if self.pack and task.starts[e] is not None:  # any boundary: the following episodes fill the window
+                s = int(task.starts[e][rng.integers(len(task.starts[e]))])
+            else:
+                s = _pick_start(rng, task.starts[e], n, budget)
+            length = min(budget, n - s)
+            packed = self._pack(task, e, budget - length) if self.pack and task.starts[e] is not None else ()
+            plans.append(SequencePlan(int(d), k, e, s, length, packed=packed, **prompt))
         return plans, rng
+
+    @staticmethod
+    def _pack(task: TaskData, e: int, room: int) -> tuple[tuple[int, int], ...]:
+        """Whole episodes after ``e`` (wrapping around) filling ``room`` tokens, the last one cut to fit."""
+        out, n_eps = [], len(task.sequences)
+        j = e
+        while room > 0 and len(out) < MAX_PACKED:
+            j = (j + 1) % n_eps
+            take = min(room, len(task.sequences[j]))
+            out.append((j, take))
+            room -= take
+        return tuple(out)
 
     def _prompt(self, rng, seq: TokenSequence, starts: np.ndarray | None, budget: int, kind: str) -> tuple[int, int]:
         n = len(seq)
@@ -218,9 +248,12 @@ class MixtureSampler:
     def build(self, plan: SequencePlan) -> TokenSequence:
         task = self.tasks[plan.task]
         seq = task.sequences[plan.episode][plan.start : plan.start + plan.length]
+        parts = [seq] + [task.sequences[j][:n] for j, n in plan.packed]
         if plan.prompt_kind is not None:
             p = task.sequences[plan.prompt_episode][plan.prompt_start : plan.prompt_start + plan.prompt_length]
-            seq = TokenSequence.concat([p, seq])
+            parts.insert(0, p)
+        if len(parts) > 1:
+            seq = TokenSequence.concat(parts)
         if not self.obs_text_targets:  # textual observations stay inputs only; text documents keep their targets
             drop = (seq.kind == KIND_TEXT) & (seq.timestep >= 0)
             if drop.any():

@@ -43,7 +43,8 @@ from gato.evaluate.context import (
     token_batch,
     tokenize_observations,
 )
-from gato.evaluate.sampling import sample_restricted
+from gato.evaluate.sampling import DECODES, sample_restricted
+from gato.tokenizers.constants import CONTINUOUS_OFFSET
 from gato.tokenizers.sequence import TokenSequence, collate
 from gato.tokenizers.spec import KINDS, TimestepSpec
 
@@ -78,7 +79,11 @@ class BatchedPolicy:
 
     def __init__(self, model, tasks: dict[str, TaskContext], *, batch_size: int = 1, temperature: float = 0.0,
                  parallel_actions: bool = False, max_context: int = 1024, use_cache: bool = True,
-                 overflow_keep: float = 0.5, seed: int = 0, trace: bool = False, precision: str = "fp32"):  # fmt: skip
+                 overflow_keep: float = 0.5, seed: int = 0, trace: bool = False, precision: str = "fp32",
+                 continuous_decode: str = "mode"):  # fmt: skip
+        if continuous_decode not in DECODES:
+            raise ValueError(f"continuous_decode={continuous_decode!r} must be one of {DECODES}")
+        self.continuous_decode = continuous_decode
         if batch_size < 1 or max_context < 2:
             raise ValueError(f"batch_size={batch_size} must be >= 1 and max_context={max_context} >= 2")
         if not 0.0 <= overflow_keep <= 1.0:
@@ -209,7 +214,9 @@ class BatchedPolicy:
     def _sample(self, logits, lo, hi, rows) -> torch.Tensor:
         gens = [self.rows[r].gen for r in rows] if self.temperature > 0 else None
         a = self.vocab_lo
-        return a + sample_restricted(logits, lo - a, hi - a, temperature=self.temperature, generators=gens)
+        cont = torch.as_tensor(lo) >= CONTINUOUS_OFFSET  # continuous bins are ids [CONTINUOUS_OFFSET, SEPARATOR_ID)
+        return a + sample_restricted(logits, lo - a, hi - a, temperature=self.temperature, generators=gens,
+                                     decode=self.continuous_decode, continuous=cont)  # fmt: skip
 
     def _sample_autoregressive(self, rows, new, n_act, a_max, logits) -> torch.Tensor:
         tokens = torch.zeros(self.batch_size, a_max, dtype=torch.long)

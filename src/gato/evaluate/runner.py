@@ -102,7 +102,8 @@ Results = dict[str, list[EpisodeResult]]
 
 
 def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: int = 16, seed: int = 0,
-                    temperature: float = 0.0, max_context: int = 1024, overflow_keep: float = 0.5, precision="fp32",
+                    temperature: float = 0.0, continuous_decode: str = "mode", max_context: int = 1024,
+                    overflow_keep: float = 0.5, precision="fp32",
                     backend: str = "process", envs_per_worker: int = 1, pool=None, video_episodes: int = 0,
                     video_dir: str | Path | None = None, on_episode: Callable[[EpisodeResult], None] | None = None,
                     done: dict[str, list[EpisodeResult]] | None = None) -> Results:  # fmt: skip
@@ -118,7 +119,8 @@ def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: 
         raise ValueError("no tasks to evaluate")
     if video_episodes and video_dir is None:
         raise ValueError("video_episodes > 0 needs video_dir")
-    policy_kw = dict(temperature=temperature, max_context=max_context, overflow_keep=overflow_keep, seed=seed,
+    policy_kw = dict(temperature=temperature, continuous_decode=continuous_decode, max_context=max_context,
+                     overflow_keep=overflow_keep, seed=seed,
                      precision=precision)  # fmt: skip
     run = _Evaluation(model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw,
                       done or {})  # fmt: skip

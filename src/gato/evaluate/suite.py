@@ -30,6 +30,7 @@ import numpy as np
 from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
+from gato.evaluate.sampling import DECODES
 from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
 from gato.utils.seeds import EVAL_SEED_BASE, collection_overlap
 
@@ -44,6 +45,7 @@ class SuiteConfig:
     seed: int = EVAL_SEED_BASE  # apart from collection's seeds (gato.utils.seeds)
     data: str | None = None
     temperature: float = 0.0
+    continuous_decode: str = "mode"  # greedy point of a continuous action's bins: mode | median | mean
     parallel_actions: list[str] | None = None  # None: off; [] or ["*"]: all tasks; else fnmatch patterns
     timeout_s: float | None = None
     video: bool = False
@@ -72,6 +74,7 @@ class SuiteConfig:
             ("--video-episodes", self.video_episodes, self.video_episodes >= 0, ">= 0"),
             ("--reference-episodes", self.reference_episodes, self.reference_episodes >= 1, ">= 1"),
             ("--temperature", self.temperature, self.temperature >= 0, ">= 0 (0: greedy)"),
+            ("--continuous-decode", self.continuous_decode, self.continuous_decode in DECODES, f"one of {DECODES}"),
             ("--timeout-s", self.timeout_s, self.timeout_s is None or self.timeout_s > 0, "> 0 seconds"),
             ("--max-context", self.max_context, self.max_context is None or self.max_context >= 2, ">= 2 tokens"),
             ("--prompt-tokens", self.prompt_tokens, self.prompt_tokens is None or self.prompt_tokens >= 0, ">= 0"),
@@ -295,7 +298,8 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     with torch.inference_mode():
         results = evaluate_policy(
             model, [et for et, _ in prepared.values()], episodes=cfg.episodes, batch_size=cfg.batch, seed=cfg.seed,
-            temperature=cfg.temperature, max_context=max_context, precision=cfg.precision, backend=cfg.backend,
+            temperature=cfg.temperature, continuous_decode=cfg.continuous_decode, max_context=max_context,
+            precision=cfg.precision, backend=cfg.backend,
             envs_per_worker=cfg.envs_per_worker, video_episodes=cfg.video_episodes if cfg.video else 0,
             video_dir=Path(cfg.out) / "videos", on_episode=on_episode, done=journal.episodes,
         )  # fmt: skip
@@ -330,7 +334,8 @@ def journal_key(cfg: SuiteConfig, ckpt: Path, prepared: dict[str, tuple[EvalTask
     inputs = {tid: {"prompt": m.get("prompt_digest"), "card_returns": m.get("card_returns")}
               for tid, (_, m) in sorted(prepared.items())}  # fmt: skip
     return {"checkpoint": str(Path(ckpt).resolve()), "weights": weights_stamp(ckpt), "tasks": sorted(prepared),
-            "max_context": max_context} | {k: getattr(cfg, k) for k in fields} | {"inputs": inputs}  # fmt: skip
+            "max_context": max_context} | {k: getattr(cfg, k) for k in fields} | {"inputs": inputs} | (
+                {} if cfg.continuous_decode == "mode" else {"continuous_decode": cfg.continuous_decode})  # fmt: skip
 
 
 def _failed_references(refs: dict) -> bool:

@@ -23,13 +23,21 @@ def _f(default, help: str, **kw):
 
 # Per-preset defaults: max_lr, warmup_steps, decay_steps (None = run length), global batch, seq_len, and whether
 # textual observations are targets
-_PAPER = dict(warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024, obs_text_targets=True)
+_PAPER = dict(
+    warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024, obs_text_targets=True, pack=False
+)
 PRESET_DEFAULTS: dict[str, dict] = {
-    "debug": dict(lr=1e-3, warmup_steps=20, decay_steps=None, batch_size=4, seq_len=128, obs_text_targets=True),
+    "debug": dict(
+        lr=1e-3, warmup_steps=20, decay_steps=None, batch_size=4, seq_len=128, obs_text_targets=True, pack=False
+    ),
     # textual observations are inputs only on the CPU presets: as targets they cut BabyAI GoToRedBall from 31.9
     # to 0.7 normalized (bench/learnability.py, docs/design.md)
-    "tiny": dict(lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False),
-    "small": dict(lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False),
+    "tiny": dict(
+        lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=False
+    ),
+    "small": dict(
+        lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=False
+    ),
     # Appendix D / table D.1: warm-up 15k steps from 1e-7, cosine decay by 10x over 1M steps, batch 512 x 1024
     "gato-79m": dict(lr=1e-4, **_PAPER),
     "gato-364m": dict(lr=2e-4, **_PAPER),
@@ -101,6 +109,10 @@ class TrainConfig:
         None, "textual observations (e.g. BabyAI missions) are loss targets, as well as actions (default: preset)",
         negatable=True,
     )  # fmt: skip
+    pack: bool | None = _f(
+        None, "fill a window longer than its episode with the task's following episodes instead of padding "
+        "(gato.data.sampler) (default: preset)", negatable=True,
+    )  # fmt: skip
     schedule: str | None = _f(
         None, "'steps': cosine over --decay-steps; 'time': the cosine's progress is the fraction of --max-minutes "
         "spent, so a run cut by the clock ends at the floor (default: time with --max-minutes on CPU presets)",
@@ -137,6 +149,7 @@ class TrainConfig:
             decay_steps=self.decay_steps or d["decay_steps"] or self.steps,
             dropout=self.dropout if self.dropout is not None else (FINETUNE_DROPOUT if self.finetune else None),
             obs_text_targets=self.obs_text_targets if self.obs_text_targets is not None else d["obs_text_targets"],
+            pack=self.pack if self.pack is not None else d["pack"],
             schedule=self.schedule
             or ("time" if self.max_minutes > 0 and not self.finetune and self.preset not in PAPER_PRESETS else "steps"),
         )

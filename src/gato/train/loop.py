@@ -47,6 +47,7 @@ def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
         text_tokenizer=text_tokenizer,
         train=True,
         obs_text_targets=cfg.obs_text_targets,
+        pack=cfg.pack,
         domain_weights=cfg.domain_weight_map() or None,
     )
 
