@@ -3,6 +3,8 @@ against one environment at a time, same model, same tasks, same seeds.
 
     .venv/bin/python bench/eval_throughput.py                       # tiny preset, CartPole-v1, K = 1, 4, 16
     .venv/bin/python bench/eval_throughput.py --preset debug --batches 1 8 32 --episodes 64
+    .venv/bin/python bench/eval_throughput.py --tasks control/Pendulum-v1 --max-steps 100 --batches 1 8 32 \
+        --episodes 32                                            # fixed-length episodes: stepping, not start-up
     .venv/bin/python bench/eval_throughput.py --preset small --tasks babyai/BabyAI-GoToLocal-v0 \
         --batches 1 16 --precisions fp32 bf16 --episodes 16     # long observations (150 tokens per step)
 
@@ -69,6 +71,13 @@ def main() -> None:
     p.add_argument("--precisions", nargs="+", default=["auto"], choices=["auto", "fp32", "bf16"])
     p.add_argument("--prompt-tokens", type=int, default=256)
     p.add_argument("--max-context", type=int, default=1024)
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="cap every episode at this many steps (with a task that never ends early, e.g. "
+        "control/Pendulum-v1, every episode has this length: stepping, not start-up, is measured)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
@@ -97,7 +106,8 @@ def main() -> None:
         env.close()
         tok = text_tokenizer(task, spec)
         prompt = expert_prompt(task, spec, args.prompt_tokens, tok) if task.make_expert else None
-        tasks.append(EvalTask(tid, TaskContext(spec, prompt, tok), task.max_episode_steps, 600.0, task.success_key))
+        cap = min(task.max_episode_steps, args.max_steps or task.max_episode_steps)
+        tasks.append(EvalTask(tid, TaskContext(spec, prompt, tok), cap, 600.0, task.success_key))
     runs, reference = {}, {}
     for prec in args.precisions:
         for k in args.batches:
@@ -128,6 +138,7 @@ def main() -> None:
         "tasks": args.tasks,
         "prompt_tokens": [len(t.context.prompt) if t.context.prompt is not None else 0 for t in tasks],
         "max_context": args.max_context,
+        "max_steps": args.max_steps,
         "device": args.device,
         "precision_reasons": reasons,
         "runs": runs,

@@ -9,9 +9,9 @@
 # numbers to compare with, so it goes before Atari). Atari comes last, capped at 2,500 env steps per episode
 # (`--max-steps`; a policy that never serves the ball would otherwise play each episode to the 27,000-step
 # cap). A capped task's random and expert returns are measured under the same cap (10 episodes each), not
-# read from its card. All of it takes several CPU hours, over several sessions.
-#   bash docs/results/headline/eval.sh [CHECKPOINT_OR_RUN] [OUT]
-#   LIST_GROUPS=1 bash docs/results/headline/eval.sh    # print the group names in order, run nothing
+# read from its card. All of it takes several CPU hours; a stopped group resumes.
+#   bash scripts/eval_all_tasks.sh [CHECKPOINT_OR_RUN] [OUT]
+#   LIST_GROUPS=1 bash scripts/eval_all_tasks.sh    # print the group names in order, run nothing
 set -u
 C=${1:-runs/headline-small}
 OUT=${2:-runs/headline-eval}

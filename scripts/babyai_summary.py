@@ -1,6 +1,6 @@
 """Per-domain success summary of a merged headline report (the README's sentences under the headline table).
 
-    python docs/results/headline/babyai_summary.py docs/results/headline-rope-2h/eval_info.json [DOMAIN]
+    python scripts/babyai_summary.py docs/results/headline-rope-2h/eval_info.json [DOMAIN]
 
 Prints, for DOMAIN (default babyai): tasks scored, tasks with any successful episode and the highest success
 rate, tasks scoring above random (normalized > 0), and tasks where neither random actions nor the model ever

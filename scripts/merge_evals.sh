@@ -2,7 +2,7 @@
 # Merge the finished groups of a headline evaluation (eval.sh's OUT) into one report with coverage, and write
 # OUT_DOCS/tables.md (the command, then the per-domain and per-task tables that `gato eval-merge` printed), and
 # copy each group's episode journal, where it has one, to OUT_DOCS/episodes/GROUP.jsonl.
-#   bash docs/results/headline/merge.sh EVAL_DIR OUT_DOCS "what was evaluated (one line)"
+#   bash scripts/merge_evals.sh EVAL_DIR OUT_DOCS "what was evaluated (one line)"
 set -euo pipefail
 EVAL=$1
 DOCS=$2
@@ -22,7 +22,7 @@ out=$("$G" eval-merge "${dirs[@]}" --out "$DOCS" --markdown --coverage)
   awk '/^\| (domain|task) \|/{on=1} on && /^\|/{print; next} on{print ""; on=0}' <<<"$out" |
     awk 'BEGIN{prev=""} {if ($0=="" && prev=="") next; print; prev=$0}'
 } >"$DOCS/tables.md"
-# per-episode records (length, termination, seed) of the groups that ran with the journal (session 7 on)
+# per-episode records (length, termination, seed) of the groups that have a journal
 for g in "${groups[@]}"; do
   if [ -f "$EVAL/$g/episodes.jsonl" ]; then mkdir -p "$DOCS/episodes" && cp "$EVAL/$g/episodes.jsonl" "$DOCS/episodes/$g.jsonl"; fi
 done
