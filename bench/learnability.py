@@ -10,7 +10,8 @@ same seeds and step cap, normalized with the same random and expert returns.
 
 Arms (``--arms``): comma-separated subsets of ``ve`` (value embedding), ``vo`` (value-aware output rows),
 ``za`` (zero action inputs), ``ls`` (a Gaussian label over neighbouring bins for continuous actions), ``ke``
-(modality embedding), ``ot`` (observation text as a target), ``pk`` (packed windows); ``base`` is the paper's
+(modality embedding), ``ot`` (observation text as a target), ``pk`` (packed windows), ``nl`` (no lookup row
+for continuous observations); ``base`` is the paper's
 literal reading (none of them); ``preset`` is the preset's defaults. Each arm of each task is a separate run in
 ``--work/runs``; a finished run or evaluation is reused when the bench is run again, so an interrupted bench
 continues. ``--decodes`` evaluates each run with several greedy decodes of continuous actions.
@@ -55,6 +56,7 @@ ARM_FLAGS = {
     "ke": "kind_embedding",
     "ot": "obs_text_targets",
     "pk": "pack",
+    "nl": "observation_lookup",  # inverted below: the arm drops the lookup row
 }
 LABEL_SIGMA = 8.0
 
@@ -68,6 +70,7 @@ def arm_overrides(arm: str) -> dict:
     if unknown:
         raise ValueError(f"--arms: unknown part(s) {sorted(unknown)} in {arm!r}; parts: {sorted(ARM_FLAGS)}")
     out = {flag: (k in parts) for k, flag in ARM_FLAGS.items()}
+    out["observation_lookup"] = "nl" not in parts
     out["label_sigma"] = LABEL_SIGMA if "ls" in parts else 0.0
     return out
 

@@ -62,7 +62,12 @@ def test_kind_embedding_separates_text_from_discrete_values_with_the_same_id():
 
 
 @pytest.mark.parametrize(
-    "kw", [dict(value_embedding=True), dict(kind_embedding=True, value_embedding=True, value_output=True)]
+    "kw",
+    [
+        dict(value_embedding=True),
+        dict(kind_embedding=True, value_embedding=True, value_output=True),
+        dict(value_embedding=True, observation_lookup=False),
+    ],
 )
 def test_kv_cache_equals_recompute_with_the_additions(kw):
     from test_model_kv_cache import columns
@@ -147,3 +152,25 @@ def test_value_output_changes_only_continuous_logits_and_vocab_range_slices_agre
         assert (a[..., lo:hi] - b[..., lo:hi]).abs().max() > 1e-4
         last = valued(batch, logits="last", vocab_range=(lo + 10, lo + 50)).logits
         torch.testing.assert_close(last, b[:, -1, lo + 10 : lo + 50], atol=1e-5, rtol=1e-5)
+
+
+def test_no_observation_lookup_drops_only_continuous_observation_rows():
+    batch = _batch()
+    with_rows, without = _model(value_embedding=True), _model(value_embedding=True, observation_lookup=False)
+    without.load_state_dict(with_rows.state_dict())  # same parameters: only the embedding's use differs
+    with torch.no_grad():
+        a, b = with_rows.embed(batch), without.embed(batch)
+    obs = (batch["kind"] == KIND_CONTINUOUS) & ~batch["is_action"]
+    assert obs.any() and (batch["is_action"] & (batch["kind"] == KIND_CONTINUOUS)).any()
+    torch.testing.assert_close(a[~obs], b[~obs])  # actions, text, discrete, images, separators unchanged
+    torch.testing.assert_close(a[obs] - b[obs], with_rows.embed.wte(batch["tokens"][obs]))
+    # a continuous observation's embedding no longer depends on its bin's row
+    without.embed.wte.weight.data[CONTINUOUS_OFFSET : CONTINUOUS_OFFSET + CONTINUOUS_BINS].normal_()
+    with torch.no_grad():
+        torch.testing.assert_close(without.embed(batch)[obs], b[obs])
+    with pytest.raises(ValueError, match="observation_lookup=False needs value_embedding"):
+        get_preset("debug", observation_lookup=False)
+    # a config.json without the field loads with the lookup (the paper's embedding)
+    d = get_preset("debug").to_dict()
+    del d["observation_lookup"]
+    assert GatoConfig.from_dict(d).observation_lookup is True

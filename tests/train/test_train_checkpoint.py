@@ -181,6 +181,14 @@ def test_model_option_flags_parse_both_ways():
     assert unset.value_embedding is None and unset.zero_action_inputs is None and unset.obs_text_targets is None
     with pytest.raises(ValueError, match="--label-sigma"):
         TrainConfig(out="r", preset="debug", label_sigma=-1.0).resolved()
+    # packing: the preset decides unless --pack / --no-pack says otherwise
+    from gato.train.config import PRESET_DEFAULTS
+
+    for preset, d in PRESET_DEFAULTS.items():
+        assert TrainConfig(out="r", preset=preset).resolved().pack is d["pack"]
+    assert from_args(ap.parse_args(["--out", "r", "--pack"])).pack is True
+    assert TrainConfig(out="r", preset="tiny", pack=not PRESET_DEFAULTS["tiny"]["pack"]).resolved().pack is (
+        not PRESET_DEFAULTS["tiny"]["pack"])  # fmt: skip
 
 
 @pytest.mark.slow

@@ -53,5 +53,5 @@ def test_debug_golden_losses_and_logits(tmp_path):
 
 
 def test_golden_logits_see_an_attention_change(tmp_path):
-    _, picked = _train(tmp_path, no_rope=True)  # no order signal in attention (session 4's bug)
+    _, picked = _train(tmp_path, no_rope=True)  # no order signal in attention (config.rope=False)
     assert picked != pytest.approx(GOLDEN_LOGITS, abs=LOGIT_ATOL)

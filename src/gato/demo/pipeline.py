@@ -90,8 +90,8 @@ BABYAI_EPISODE_FACTOR = 10
 DEMO_SEQ_LEN = 512
 """Fraction of the budget left after collection that training takes; evaluation and the report get the rest."""
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
-"""What a demo directory holds (``calibration``: written by demos before session 9): ``--fresh`` deletes a
-directory only when it holds nothing else."""
+"""What a demo directory holds (``calibration``: a timing run's directory, which older demos wrote): ``--fresh``
+deletes a directory only when it holds nothing else."""
 
 
 def validate(cfg: DemoConfig) -> None:

@@ -162,7 +162,7 @@ def write_report(out_dir: str | Path, tasks: dict[str, dict], *, config: dict, r
 
 
 # Published expert-normalized domain scores: Gato (Reed et al. 2022, §4.1 and figure 5) and Hugging Face JAT
-# (Gallouédec et al. 2024), as cited by the project's issue #7.
+# (Gallouédec et al. 2024).
 PUBLISHED = {"babyai": {"gato": 93.2, "jat": 99.0}, "metaworld": {"gato": 87.0, "jat": 65.5}, "sokoban": {"gato": 68.0}}
 
 

@@ -92,6 +92,12 @@ class GatoConfig:
     """Add a learned modality embedding (text, image, discrete, continuous, separator) to every token. The paper
     lets discrete values reuse text ids [0, 1024), so a grid cell's value 3 and the text piece 3 share one row;
     this tells them apart. False: the paper's reading, and the configs saved before the field existed."""
+    observation_lookup: bool = True
+    """A continuous *observation* token's input embedding includes its bin's lookup row (the paper). False drops
+    that row for continuous observations (actions keep theirs; the tied output is unchanged), leaving the value
+    term (``value_embedding``) and the positions: a lookup row of a bin rarely or never seen in training is
+    near its random initialisation, so a closed-loop state between the stored ones adds noise that a smooth
+    function of the value does not (``docs/design.md``, measured). Needs ``value_embedding``."""
     continuous_label_sigma: float = 0.0
     """Loss on continuous *action* targets: 0 is the paper's one-hot cross-entropy (§2.3, eq. 2); > 0 replaces
     the one-hot target by a Gaussian over the 1024 continuous bins with this standard deviation in bins
@@ -115,6 +121,9 @@ class GatoConfig:
             value = getattr(self, key)
             if not 0.0 <= value < 1.0:
                 raise ValueError(f"GatoConfig.{key} must be in [0, 1), got {value!r}")
+        if not self.observation_lookup and not self.value_embedding:
+            raise ValueError("GatoConfig.observation_lookup=False needs value_embedding=True (nothing else carries "
+                             "a continuous observation's value)")  # fmt: skip
         if self.vocab_size < VOCAB_SIZE:
             raise ValueError(f"GatoConfig.vocab_size={self.vocab_size} is smaller than the token layout's {VOCAB_SIZE}")
 

@@ -73,6 +73,7 @@ class GatoEmbedding(nn.Module):
         self.patch = PatchEmbedding(config)
         self.drop = nn.Dropout(config.dropout)
         self.zero_action_inputs = config.zero_action_inputs
+        self.observation_lookup = config.observation_lookup
         # beyond the paper, each off by default (docs/design.md): a continuous token's value direction per
         # local position, and a modality row per token kind
         self.value_dir = nn.Embedding(config.max_obs_positions + 1, d) if config.value_embedding else None
@@ -88,6 +89,12 @@ class GatoEmbedding(nn.Module):
         if patches.shape[0] != n_img:
             raise ValueError(f"batch['patches'] holds {patches.shape[0]} patches but is_image marks {n_img} tokens")
         x = self.wte(batch["tokens"])  # (B, T, D)
+        if not self.observation_lookup:  # continuous observations: the value term only (config docstring)
+            if "is_action" not in batch:
+                raise ValueError("observation_lookup=False needs batch['is_action']")
+            b = batch["tokens"] - CONTINUOUS_OFFSET
+            obs = (b >= 0) & (b < CONTINUOUS_BINS) & ~batch["is_action"]
+            x = x.masked_fill(obs.unsqueeze(-1), 0.0)
         # The patch path always runs (also for P = 0) so every parameter is in the graph (DDP needs that).
         img = self.patch(patches.to(x.dtype))  # (P, D)
         img = img + self.patch_row(batch["patch_row"][is_image]) + self.patch_col(batch["patch_col"][is_image])

@@ -101,6 +101,11 @@ class TrainConfig:
         None, "add a learned modality embedding per token kind (config.kind_embedding) (default: preset, or the "
         "checkpoint's)", negatable=True,
     )  # fmt: skip
+    observation_lookup: bool | None = _f(
+        None, "continuous observation tokens' embeddings include their bin's lookup row; --no-observation-lookup "
+        "keeps only the value term (config.observation_lookup) (default: preset, or the checkpoint's)",
+        negatable=True,
+    )  # fmt: skip
     label_sigma: float | None = _f(
         None, "continuous action targets: Gaussian over bins with this std in bins, 0 = one-hot "
         "(config.continuous_label_sigma) (default: preset, or the checkpoint's)",

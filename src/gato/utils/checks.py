@@ -1,5 +1,5 @@
 """One way to refuse a bad setting, shared by every subcommand: the message names the flag, the value given
-and the allowed range, so a user can fix the command line without reading code (brief: clear errors)."""
+and the allowed range, so a user can fix the command line without reading code."""
 
 from __future__ import annotations
 
