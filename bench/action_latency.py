@@ -56,6 +56,14 @@ def main() -> None:
                         "bf16: autocast with bf16 KV caches")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
+    if args.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            why = f"--device {args.device}: no CUDA device on this machine (torch {torch.__version__}); not run"
+            print(why, file=sys.stderr)
+            print(json.dumps({"bench": "action_latency", "ran": False, "reason": why, "machine": machine_info()}))
+            raise SystemExit(1)
     args.precision, precision_why = bench_precision(args.precision, args.device)
 
     import gymnasium as gym

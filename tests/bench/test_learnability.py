@@ -19,7 +19,10 @@ import learnability as lb  # noqa: E402
 def test_arms_map_to_training_flags():
     assert lb.arm_overrides("preset") == {}
     base = lb.arm_overrides("base")
-    assert not any(v for k, v in base.items() if k != "label_sigma") and base["label_sigma"] == 0.0
+    assert not any(v for k, v in base.items() if k not in ("label_sigma", "observation_lookup"))
+    assert base["label_sigma"] == 0.0 and base["observation_lookup"] is True  # the paper's embedding
+    assert lb.arm_overrides("ve+nl+pk") | {} == {**base, "value_embedding": True, "observation_lookup": False,
+                                                 "pack": True}  # fmt: skip
     ve_za = lb.arm_overrides("ve+za")
     assert ve_za["value_embedding"] and ve_za["zero_action_inputs"] and not ve_za["obs_text_targets"]
     assert lb.arm_overrides("ls")["label_sigma"] == lb.LABEL_SIGMA
