@@ -266,8 +266,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--precision", default="fp32", help="training and evaluation precision")
     ap.add_argument(
         "--decodes",
-        default="mode",
-        help="comma-separated greedy decodes of continuous actions to evaluate (mode, median, mean)",
+        default="median",
+        help="comma-separated greedy decodes of continuous actions to evaluate (mode, median: gato eval's default, "
+        "mean)",
     )
     ap.add_argument("--no-nn", action="store_true", help="skip the 1-nearest-neighbour floor")
     ap.add_argument("--report", action="store_true", help="only print the table of every finished run in --work")

@@ -29,9 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
            "gato collect trained on: 0 + i by default)")  # fmt: skip
     a("--data", default=None, help="dataset directory: prompts (kept demonstrations) and card.json returns")
     a("--temperature", type=float, default=0.0, help="0 = greedy; > 0 samples within each action token's range")
-    a("--continuous-decode", choices=DECODES, default="mode",
-      help="greedy point of a continuous action dimension's bin distribution: mode (argmax, the literal "
-           "greedy), median or mean (docs/design.md measures them)")  # fmt: skip
+    a("--continuous-decode", choices=DECODES, default="median",
+      help="greedy point of a continuous action dimension's bin distribution: median (default), mean, or mode "
+           "(the argmax bin; docs/design.md measures them)")  # fmt: skip
     a("--parallel-actions", nargs="*", default=None, metavar="PATTERN",
       help="sample all action tokens in one forward (appendix G; model trained with zero_action_inputs); "
            "no PATTERN = every task, else only tasks matching a glob")  # fmt: skip

@@ -80,7 +80,7 @@ class BatchedPolicy:
     def __init__(self, model, tasks: dict[str, TaskContext], *, batch_size: int = 1, temperature: float = 0.0,
                  parallel_actions: bool = False, max_context: int = 1024, use_cache: bool = True,
                  overflow_keep: float = 0.5, seed: int = 0, trace: bool = False, precision: str = "fp32",
-                 continuous_decode: str = "mode"):  # fmt: skip
+                 continuous_decode: str = "median"):  # fmt: skip
         if continuous_decode not in DECODES:
             raise ValueError(f"continuous_decode={continuous_decode!r} must be one of {DECODES}")
         self.continuous_decode = continuous_decode

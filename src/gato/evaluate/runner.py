@@ -102,7 +102,7 @@ Results = dict[str, list[EpisodeResult]]
 
 
 def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: int = 16, seed: int = 0,
-                    temperature: float = 0.0, continuous_decode: str = "mode", max_context: int = 1024,
+                    temperature: float = 0.0, continuous_decode: str = "median", max_context: int = 1024,
                     overflow_keep: float = 0.5, precision="fp32",
                     backend: str = "process", envs_per_worker: int = 1, pool=None, video_episodes: int = 0,
                     video_dir: str | Path | None = None, on_episode: Callable[[EpisodeResult], None] | None = None,

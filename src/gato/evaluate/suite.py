@@ -45,7 +45,7 @@ class SuiteConfig:
     seed: int = EVAL_SEED_BASE  # apart from collection's seeds (gato.utils.seeds)
     data: str | None = None
     temperature: float = 0.0
-    continuous_decode: str = "mode"  # greedy point of a continuous action's bins: mode | median | mean
+    continuous_decode: str = "median"  # greedy point of a continuous action's bins: mode | median | mean
     parallel_actions: list[str] | None = None  # None: off; [] or ["*"]: all tasks; else fnmatch patterns
     timeout_s: float | None = None
     video: bool = False

@@ -166,11 +166,12 @@ class GatoConfig:
         return cls.from_dict(json.loads(p.read_text()))
 
 
-_CPU = dict(value_embedding=True)
+_CPU = dict(value_embedding=True, observation_lookup=False)
 PRESETS: dict[str, GatoConfig] = {
     "debug": GatoConfig(name="debug", n_layer=2, n_head=2, d_model=32, d_ff=64, head_dim=16, patch_channels=32),
-    # the CPU presets add the value embedding (CartPole alone, 3 minutes: 12.1 normalized without, 99.6 with;
-    # docs/design.md); debug stays the paper's reading for its golden losses
+    # the CPU presets add the value embedding (CartPole alone, 3 minutes: 12.1 normalized without, 99.6 with)
+    # and embed continuous observations by it alone (LunarLander -34.8 -> -1.1, DM Control cartpole-balance
+    # 14.2 -> 41.2; docs/design.md); debug stays the paper's reading for its golden losses
     "tiny": GatoConfig(name="tiny", n_layer=4, n_head=4, d_model=128, d_ff=512, head_dim=32, patch_channels=32, **_CPU),
     "small": GatoConfig(
         name="small", n_layer=6, n_head=5, d_model=320, d_ff=1280, head_dim=64, patch_channels=64, **_CPU

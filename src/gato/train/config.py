@@ -31,12 +31,13 @@ PRESET_DEFAULTS: dict[str, dict] = {
         lr=1e-3, warmup_steps=20, decay_steps=None, batch_size=4, seq_len=128, obs_text_targets=True, pack=False
     ),
     # textual observations are inputs only on the CPU presets: as targets they cut BabyAI GoToRedBall from 31.9
-    # to 0.7 normalized (bench/learnability.py, docs/design.md)
+    # to 0.7 normalized; windows are packed with whole episodes (no padding; Pendulum -24.1 -> -11.6, DM Control
+    # cartpole-balance 14.2 -> 18.8) (bench/learnability.py, docs/design.md)
     "tiny": dict(
-        lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=False
+        lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=True
     ),
     "small": dict(
-        lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=False
+        lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=True
     ),
     # Appendix D / table D.1: warm-up 15k steps from 1e-7, cosine decay by 10x over 1M steps, batch 512 x 1024
     "gato-79m": dict(lr=1e-4, **_PAPER),
