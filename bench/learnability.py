@@ -280,7 +280,7 @@ def main(argv=None) -> dict:
     for a in arms:
         arm_overrides(a)
     decodes = [d.strip() for d in args.decodes.split(",") if d.strip()]
-    from gato.evaluate.sampling import DECODES
+    from gato.utils.decoding import DECODES
 
     if not decodes or set(decodes) - set(DECODES):
         ap.error(f"--decodes: {args.decodes!r}; each one of {DECODES}")

@@ -14,7 +14,7 @@ HELP = "evaluate a checkpoint on control tasks: batched rollouts, expert-normali
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from gato.evaluate.sampling import DECODES
+    from gato.utils.decoding import DECODES
     from gato.utils.precision import PRECISIONS
     from gato.utils.seeds import EVAL_SEED_BASE
 

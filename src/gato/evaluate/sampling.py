@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import torch
 
-DECODES = ("mode", "median", "mean")
+from gato.utils.decoding import DECODES
 
 
 def _window(logits: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:

@@ -30,7 +30,7 @@ import numpy as np
 from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
-from gato.evaluate.sampling import DECODES
+from gato.utils.decoding import DECODES
 from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
 from gato.utils.seeds import EVAL_SEED_BASE, collection_overlap
 
