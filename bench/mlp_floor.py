@@ -85,7 +85,7 @@ def train_and_play(x, y, discrete: bool, kind: str, iters: int, task, episodes: 
                 break
         env.close()
         returns.append(total)
-    return {"features": kind, "iters": iters, "samples": iters * 256, "final_loss": round(float(loss), 4),
+    return {"features": kind, "iters": iters, "samples": iters * 256, "final_loss": round(loss.item(), 4),
             "train_s": round(train_s, 1), "mean_return": float(np.mean(returns)), "returns": returns}  # fmt: skip
 
 

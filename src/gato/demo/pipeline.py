@@ -164,7 +164,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     # 512-token windows hold three BabyAI timesteps (~157 tokens each) and cost less attention than 1024; text and
     # vision weigh half a control domain, since the demo's scores are the control tasks'
     common = ["--preset", cfg.preset, "--data", str(data), "--seed", str(cfg.seed), "--tokenizer", str(tokenizer),
-              "--log-every", "5", "--num-threads", "2", "--precision", train_prec, "--seq-len", str(DEMO_SEQ_LEN),
+              "--log-every", "5", "--num-threads", "2", "--precision", cfg.precision, "--seq-len", str(DEMO_SEQ_LEN),
               "--domain-weights", "text=0.5", "vision=0.5"]  # fmt: skip
 
     train_s = max(30.0, TRAIN_SHARE * (budget_s - (time.perf_counter() - t_start)))
@@ -188,7 +188,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         # seeds EVAL_SEED_BASE + seed + i, apart from collection's seed + i (gato.utils.seeds)
         _check(gato(["eval", "--checkpoint", str(run), "--tasks", *cfg.tasks, "--episodes", str(eval_episodes),
                      "--data", str(data), "--out", str(ev), "--batch", str(batch), "--envs-per-worker", "4",
-                     "--seed", str(EVAL_SEED_BASE + cfg.seed), "--precision", eval_prec]), "evaluation")  # fmt: skip
+                     "--seed", str(EVAL_SEED_BASE + cfg.seed), "--precision", cfg.precision]),
+               "evaluation")  # fmt: skip
     with Stage(cfg, "vision-language samples"):
         from gato.vl.samples import demo_samples
 
