@@ -228,6 +228,21 @@ def nn_floor(task_id: str, task_dir: Path, episodes: int, seed: int, max_steps: 
     return {"mean_return": float(np.mean(returns)), "states": agent.states}
 
 
+def continuous_actions(task_id: str) -> bool:
+    """Whether the task's action space holds a continuous (Box) part."""
+    import gymnasium as gym
+
+    from gato.data import registry
+
+    env = registry.get_task(task_id).make_env()
+    try:
+        space = env.action_space
+        parts = space.spaces.values() if isinstance(space, gym.spaces.Dict) else [space]
+        return any(isinstance(p, gym.spaces.Box) for p in parts)
+    finally:
+        env.close()
+
+
 def floor_of(floor, nn_path: Path, tid: str, task_dir: Path, ev: dict, args, cap):
     """The 1-NN floor of a task (read from ``nn_path`` when measured before), None with ``--no-nn``."""
     if floor is not None or args.no_nn:
@@ -314,7 +329,8 @@ def main(argv=None) -> dict:
                 args.lr,
                 args.compile,
             )
-            for decode in decodes:
+            # the decode of a continuous action is moot for a task without one: evaluated once, unlabelled
+            for decode in decodes if continuous_actions(tid) else ["mode"]:
                 ev_dir = run / ("eval" if decode == "mode" else f"eval__{decode}")
                 ev = evaluate_arm(run, data, tid, ev_dir, args.episodes, args.seed, cap, args.precision, decode)
                 floor = floor_of(floor, nn_path, tid, task_dir, ev, args, cap)

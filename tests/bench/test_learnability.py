@@ -49,3 +49,7 @@ def test_markdown_table_has_one_row_per_run():
     table = lb.markdown([row, {**row, "arm": "base", "normalized": None}])
     lines = table.splitlines()
     assert len(lines) == 4 and "| ve | 3 | 6,144 | 99.5 | – | 498.00 | 95.6 |" in lines[2] and "| – |" in lines[3]
+
+
+def test_continuous_actions_tells_box_from_discrete_tasks():
+    assert lb.continuous_actions("control/Pendulum-v1") and not lb.continuous_actions("control/CartPole-v1")
