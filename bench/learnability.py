@@ -311,6 +311,8 @@ def main(argv=None) -> dict:
         task_dir = collect(tid, data, n_eps)
         floor = None
         nn_path = work / "nn" / f"{task_dir.name}.json"
+        # the decode of a continuous action is moot for a task without one: evaluated once, unlabelled
+        task_decodes = decodes if continuous_actions(tid) else ["mode"]
         for arm in arms:
             shape = f"__L{args.seq_len}" if args.seq_len else ""
             shape += f"__B{args.batch_size}" if args.batch_size else ""
@@ -329,8 +331,7 @@ def main(argv=None) -> dict:
                 args.lr,
                 args.compile,
             )
-            # the decode of a continuous action is moot for a task without one: evaluated once, unlabelled
-            for decode in decodes if continuous_actions(tid) else ["mode"]:
+            for decode in task_decodes:
                 ev_dir = run / ("eval" if decode == "mode" else f"eval__{decode}")
                 ev = evaluate_arm(run, data, tid, ev_dir, args.episodes, args.seed, cap, args.precision, decode)
                 floor = floor_of(floor, nn_path, tid, task_dir, ev, args, cap)

@@ -201,12 +201,13 @@ class MixtureSampler:
                 prompt = dict(prompt_kind=kind, prompt_episode=j, prompt_start=ps, prompt_length=pl)
             budget = L - prompt["prompt_length"]
             n = len(task.sequences[e])
-            if self.pack and task.starts[e] is not None:  # any boundary: the following episodes fill the window
+            packing = self.pack and task.starts[e] is not None  # text streams are never packed
+            if packing:  # any boundary: the following episodes fill the window
                 s = int(task.starts[e][rng.integers(len(task.starts[e]))])
             else:
                 s = _pick_start(rng, task.starts[e], n, budget)
             length = min(budget, n - s)
-            packed = self._pack(task, e, budget - length) if self.pack and task.starts[e] is not None else ()
+            packed = self._pack(task, e, budget - length) if packing else ()
             plans.append(SequencePlan(int(d), k, e, s, length, packed=packed, **prompt))
         return plans, rng
 

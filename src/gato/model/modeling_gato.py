@@ -92,8 +92,7 @@ class GatoEmbedding(nn.Module):
         if not self.observation_lookup:  # continuous observations: the value term only (config docstring)
             if "is_action" not in batch:
                 raise ValueError("observation_lookup=False needs batch['is_action']")
-            b = batch["tokens"] - CONTINUOUS_OFFSET
-            obs = (b >= 0) & (b < CONTINUOUS_BINS) & ~batch["is_action"]
+            obs = is_continuous(batch["tokens"]) & ~batch["is_action"]
             x = x.masked_fill(obs.unsqueeze(-1), 0.0)
         # The patch path always runs (also for P = 0) so every parameter is in the graph (DDP needs that).
         img = self.patch(patches.to(x.dtype))  # (P, D)
@@ -113,10 +112,15 @@ class GatoEmbedding(nn.Module):
         return self.drop(x)  # (B, T, D)
 
 
+def is_continuous(tokens: torch.Tensor) -> torch.Tensor:
+    """Whether each id is a continuous value's bin, ``[CONTINUOUS_OFFSET, CONTINUOUS_OFFSET + CONTINUOUS_BINS)``."""
+    return (tokens >= CONTINUOUS_OFFSET) & (tokens < CONTINUOUS_OFFSET + CONTINUOUS_BINS)
+
+
 def continuous_value(tokens: torch.Tensor) -> torch.Tensor:
     """Bin centre in [-1, 1] of each continuous token (appendix B's uniform bins), 0 for every other id."""
     b = tokens - CONTINUOUS_OFFSET
-    is_cont = (b >= 0) & (b < CONTINUOUS_BINS)
+    is_cont = is_continuous(tokens)
     centre = -1.0 + (b.clamp(0, CONTINUOUS_BINS - 1).float() + 0.5) * (2.0 / CONTINUOUS_BINS)
     return torch.where(is_cont, centre, torch.zeros_like(centre))  # (B, T) float32
 
