@@ -71,6 +71,7 @@ def main() -> None:
 
     from gato.evaluate.context import make_prompt
     from gato.evaluate.policy import GatoPolicy
+    from gato.evaluate.reference import RecomputePolicy
     from gato.model import GatoModel, get_preset
     from gato.tokenizers.spec import TimestepSpec
 
@@ -86,10 +87,11 @@ def main() -> None:
     prompt = make_prompt(demo, args.max_context // 2)
     sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
     full_from = args.max_context - 3 * STEP_TOKENS
-    modes = {"full_recompute": dict(use_cache=False), "kv_cache": {}, "parallel": dict(parallel_actions=True)}
+    modes = {"full_recompute": (RecomputePolicy, {}), "kv_cache": (GatoPolicy, {}),
+             "parallel": (GatoPolicy, dict(parallel_actions=True))}  # fmt: skip
     results = {}
-    for name, kw in modes.items():
-        policy = GatoPolicy(model, spec, prompt=prompt, max_context=args.max_context, precision=args.precision, **kw)
+    for name, (cls, kw) in modes.items():
+        policy = cls(model, spec, prompt=prompt, max_context=args.max_context, precision=args.precision, **kw)
         obs_rng = np.random.default_rng(args.seed + 1)
         n_steps = args.steps if name != "full_recompute" else (args.full_steps or max(args.steps // 2, 1))
         warmup = (args.max_context - len(prompt)) // STEP_TOKENS  # fill the window before timing

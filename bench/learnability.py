@@ -57,8 +57,11 @@ ARM_FLAGS = {
     "ot": "obs_text_targets",
     "pk": "pack",
     "nl": "observation_lookup",  # inverted below: the arm drops the lookup row
+    "ts": "timestep_summary",
+    "vf": "value_octaves",  # an int below: the arm sets VALUE_OCTAVES
 }
 LABEL_SIGMA = 8.0
+VALUE_OCTAVES = 3
 
 
 def arm_overrides(arm: str) -> dict:
@@ -72,6 +75,7 @@ def arm_overrides(arm: str) -> dict:
     out = {flag: (k in parts) for k, flag in ARM_FLAGS.items()}
     out["observation_lookup"] = "nl" not in parts
     out["label_sigma"] = LABEL_SIGMA if "ls" in parts else 0.0
+    out["value_octaves"] = VALUE_OCTAVES if "vf" in parts else 0
     return out
 
 

@@ -5,12 +5,13 @@ needs on the same demonstrations, so a failure can be told apart: if the MLP als
 count (batches × 256 observation-action pairs) and succeeds with more, the task is sample-bound; if it succeeds
 with few, ``tiny``'s representation or context is what fails. Features (``--features``): ``raw`` (each value
 divided by its standard deviation over the data), ``mu`` (the mu-law code Gato's tokenizer bins, appendix B,
-before binning). A 2 × 256 GELU MLP, Adam 1e-3, batches of 256; discrete actions: cross-entropy and the
-argmax; a ``Box`` action: mean squared error, clipped to the box. ``--episodes`` closed-loop episodes on seeds
-``--seed + i``, normalized with the card's random and expert returns.
+before binning), ``fourier`` (the code and ``sin, cos(2^j pi c)``, j < 3: ``GatoConfig.value_octaves=3``).
+A 2 × 256 GELU MLP, Adam 1e-3, batches of 256; discrete actions: cross-entropy and the argmax; a ``Box``
+action: mean squared error, clipped to the box. ``--episodes`` closed-loop episodes on seeds ``--seed + i``,
+normalized with the card's random and expert returns.
 
     python bench/mlp_floor.py --data DATA/control__LunarLander-v3 --features mu --iters 300 1000
-    python bench/mlp_floor.py --data DATA/control__Pendulum-v1 --features raw mu --iters 1000 6000
+    python bench/mlp_floor.py --data DATA/control__Pendulum-v1 --features raw mu fourier --iters 1000 6000
 
 The last line printed is one JSON object with every figure and the machine.
 """
@@ -44,7 +45,14 @@ def features(x: np.ndarray, kind: str, std: np.ndarray) -> np.ndarray:
     from gato.tokenizers.values import mu_law
 
     x = np.asarray(x, np.float32).reshape(-1, std.shape[0])
-    return (x / std if kind == "raw" else np.clip(mu_law(x), -1.0, 1.0)).astype(np.float32)
+    if kind == "raw":
+        return (x / std).astype(np.float32)
+    c = np.clip(mu_law(x), -1.0, 1.0)
+    if kind == "mu":
+        return c.astype(np.float32)
+    # "fourier": the features GatoConfig.value_octaves=3 gives the model's value term
+    feats = [c] + [f(2.0**j * np.pi * c) for j in range(3) for f in (np.sin, np.cos)]
+    return np.concatenate(feats, axis=-1).astype(np.float32)
 
 
 def train_and_play(x, y, discrete: bool, kind: str, iters: int, task, episodes: int, seed: int) -> dict:
@@ -92,7 +100,7 @@ def train_and_play(x, y, discrete: bool, kind: str, iters: int, task, episodes: 
 def main() -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="one collected task directory")
-    ap.add_argument("--features", nargs="+", default=["mu"], choices=("raw", "mu"))
+    ap.add_argument("--features", nargs="+", default=["mu"], choices=("raw", "mu", "fourier"))
     ap.add_argument("--iters", nargs="+", type=int, default=[300, 1000], help="Adam steps of 256 pairs")
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--seed", type=int, default=2_000_000_000, help="episode i: seed SEED + i (unseen in collection)")

@@ -70,20 +70,24 @@ def test_bad_eval_settings_are_refused_before_any_work(flags, message, tmp_path)
         main([*args, *flags])
 
 
-def test_eval_data_must_be_the_directory_of_task_dirs(toy_provider, checkpoint, tmp_path, capsys):
+def test_eval_data_takes_a_dataset_root_or_one_tasks_directory(toy_provider, checkpoint, tmp_path, capsys):
     from gato.data.collect import collect_task
 
     data = tmp_path / "data"
     collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)
     args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "1",
-            "--max-context", "64", "--reference-episodes", "1", "--out", str(tmp_path / "o")]  # fmt: skip
-    with pytest.raises(ValueError, match="is one task's directory .* pass its parent"):
-        main([*args, "--data", str(data / "toy__Match-v0")])
+            "--max-context", "64", "--reference-episodes", "1"]  # fmt: skip
     with pytest.raises(FileNotFoundError, match="--data .*nope: no such directory"):
-        main([*args, "--data", str(tmp_path / "nope")])
+        main([*args, "--out", str(tmp_path / "o"), "--data", str(tmp_path / "nope")])
+    assert main([*args, "--out", str(tmp_path / "one"), "--data", str(data / "toy__Match-v0")]) == 0
     capsys.readouterr()
-    assert main([*args, "--data", str(data), "--tasks", "toy/Match-v0", "toy/Hang-v0", "--timeout-s", "1"]) == 0
+    assert main([*args, "--out", str(tmp_path / "root"), "--data", str(data), "--tasks", "toy/Match-v0",
+                 "toy/Hang-v0", "--timeout-s", "1"]) == 0  # fmt: skip
     assert "has no task dir for 1 task(s) (toy/Hang-v0): they run unprompted" in capsys.readouterr().out
+    one, root = (json.loads((tmp_path / d / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
+                 for d in ("one", "root"))  # fmt: skip
+    assert one["prompt"] == root["prompt"] and one["prompt"] is not None
+    assert one["returns_source"] == root["returns_source"] == {"random": "card", "expert": "card"}
 
 
 def test_missing_checkpoint_is_reported(tmp_path):

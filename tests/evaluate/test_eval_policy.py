@@ -9,8 +9,10 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from gato.evaluate.context import action_sequence
 from gato.evaluate.policy import BatchedPolicy, GatoPolicy, TaskContext
-from gato.tokenizers.sequence import collate
+from gato.evaluate.reference import RecomputePolicy
+from gato.tokenizers.sequence import TokenSequence, collate
 from gato.tokenizers.spec import TimestepSpec
 
 OBS = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
@@ -21,6 +23,35 @@ def _demo(spec, steps, seed=0):
     rng = np.random.default_rng(seed)
     obs = rng.normal(size=(steps, *OBS.shape)).astype(np.float32)
     return spec.tokenize_episode(obs, rng.uniform(-1, 1, (steps, *ACT.shape)).astype(np.float32))
+
+
+def traced(cls):
+    """``cls`` recording ``(row, window, logits)`` in ``.trace`` for every sampled token, ``window`` being the
+    context that predicts it: ``logits`` (V,) are those of its last token, or with parallel sampling (A, V) those
+    predicting its last A tokens (the placeholders)."""
+
+    class Traced(cls):
+        def __init__(self, *args, **kwargs):
+            self.trace = []
+            super().__init__(*args, **kwargs)
+
+        def _append_observations(self, rows, obs):
+            self._obs, self._acts = obs, {r: [] for r in rows}
+            return super()._append_observations(rows, obs)
+
+        def _sample(self, rows, dims, logits):
+            ids = super()._sample(rows, dims, logits)
+            if self.parallel:  # one call per row, for all of its action tokens
+                r = rows[0]
+                self.trace.append((r, TokenSequence.concat([self.window(r), self._obs[r]]), logits.clone()))
+                return ids
+            for i, r in enumerate(rows):
+                prefix = action_sequence(self.tasks[self.rows[r].task].spec, self._acts[r])
+                self.trace.append((r, TokenSequence.concat([self.window(r), self._obs[r], prefix]), logits[i].clone()))
+                self._acts[r].append(int(ids[i]))
+            return ids
+
+    return Traced
 
 
 @torch.no_grad()
@@ -58,7 +89,7 @@ def _run(policy, steps, rng, reset_at=()):
 
 def test_cached_logits_equal_full_recompute_across_overflow_and_reset(debug_model):
     spec = TimestepSpec(OBS, ACT)  # 4 obs + '|' + 3 actions = 8 tokens per step
-    policy = GatoPolicy(debug_model, spec, prompt=_demo(spec, 5), batch_size=3, max_context=72, trace=True)
+    policy = traced(GatoPolicy)(debug_model, spec, prompt=_demo(spec, 5), batch_size=3, max_context=72)
     _run(policy, 25, np.random.default_rng(0), reset_at=(9, 17))
     assert policy.stats["prefills"] >= 3  # the window overflowed and was re-prefilled several times
     assert policy.stats["prompt_installs"] >= 2  # resets reused the cached prompt
@@ -70,8 +101,8 @@ def test_cache_and_no_cache_policies_act_identically(debug_model):
     spec = TimestepSpec(OBS, ACT)
     acts = {}
     for use_cache in (True, False):
-        p = GatoPolicy(debug_model, spec, prompt=_demo(spec, 3), max_context=64, temperature=1.0, seed=5,
-                       use_cache=use_cache, trace=True)  # fmt: skip
+        p = traced(GatoPolicy if use_cache else RecomputePolicy)(debug_model, spec, prompt=_demo(spec, 3),
+                                                                 max_context=64, temperature=1.0, seed=5)  # fmt: skip
         rng = np.random.default_rng(1)
         acts[use_cache] = [p.act(rng.normal(size=4).astype(np.float32)) for _ in range(20)]
         acts[f"trace{use_cache}"] = p.trace
@@ -84,8 +115,8 @@ def test_parallel_action_sampling_matches_autoregressive_on_a_zero_action_model(
     spec = TimestepSpec(OBS, ACT)
     runs = {}
     for parallel in (False, True):
-        p = GatoPolicy(zero_action_model, spec, prompt=_demo(spec, 4), batch_size=2, max_context=70,
-                       parallel_actions=parallel, trace=True)  # fmt: skip
+        p = traced(GatoPolicy)(zero_action_model, spec, prompt=_demo(spec, 4), batch_size=2, max_context=70,
+                               parallel_actions=parallel)  # fmt: skip
         runs[parallel] = (_run(p, 15, np.random.default_rng(2)), p)
     np.testing.assert_allclose(np.stack([np.stack(a) for a in runs[True][0]]),
                                np.stack([np.stack(a) for a in runs[False][0]]))  # fmt: skip
@@ -111,7 +142,7 @@ def test_rows_of_different_tasks_and_text_lengths_share_one_cache(debug_model):
     text_obs = gym.spaces.Dict({"mission": gym.spaces.Text(64), "image": gym.spaces.Box(0, 10, (3, 3, 3), np.uint8)})
     specs = {"text": TimestepSpec(text_obs, gym.spaces.Discrete(7)), "box": TimestepSpec(OBS, ACT)}
     ctx = {"text": TaskContext(specs["text"], None, tok), "box": TaskContext(specs["box"], _demo(specs["box"], 2))}
-    policy = BatchedPolicy(debug_model, ctx, batch_size=3, max_context=90, trace=True)
+    policy = traced(BatchedPolicy)(debug_model, ctx, batch_size=3, max_context=90)
     policy.reset([0, 2], "text")
     policy.reset([1], "box")
     rng = np.random.default_rng(3)
@@ -183,7 +214,7 @@ def test_a_rows_window_does_not_depend_on_the_batch(debug_model):
     specs = {"box": TimestepSpec(OBS, ACT), "long": TimestepSpec(long_obs, ACT)}
     ctx = {k: TaskContext(s, None) for k, s in specs.items()}
     alone = BatchedPolicy(debug_model, ctx, batch_size=1, max_context=64)
-    mixed = BatchedPolicy(debug_model, ctx, batch_size=3, max_context=64, trace=True)
+    mixed = traced(BatchedPolicy)(debug_model, ctx, batch_size=3, max_context=64)
     alone.reset([0], "box")
     mixed.reset([0], "box")
     mixed.reset([1, 2], "long")
@@ -206,7 +237,7 @@ def test_near_full_steps_beside_long_actions_fit_the_cache(debug_model):
     wide = gym.spaces.Box(-np.inf, np.inf, (62,), np.float32)
     ctx = {"A": TaskContext(TimestepSpec(box, gym.spaces.Box(-1, 1, (8,), np.float32))),
            "C": TaskContext(TimestepSpec(wide, gym.spaces.Discrete(3)))}  # fmt: skip
-    p = BatchedPolicy(debug_model, ctx, batch_size=3, max_context=64, trace=True)
+    p = traced(BatchedPolicy)(debug_model, ctx, batch_size=3, max_context=64)
     p.reset([0, 2], "A")
     p.reset([1], "C")
     for _ in range(5):
@@ -217,6 +248,20 @@ def test_near_full_steps_beside_long_actions_fit_the_cache(debug_model):
         p.step({1: np.zeros(62, np.float32), 2: np.zeros(4, np.float32)})
     assert p.step({}) == {}
     assert _reference(debug_model, p) < 1e-4
+
+
+def test_every_policy_resets_with_one_signature(debug_model):
+    """``reset(rows=None, task=None, seeds=None)``: all rows and the only task by default, named otherwise."""
+    spec = TimestepSpec(OBS, ACT)
+    one = GatoPolicy(debug_model, spec, batch_size=2, max_context=64, temperature=1.0)
+    one.reset([1], GatoPolicy.TASK, seeds=[7])
+    two = BatchedPolicy(debug_model, {"a": TaskContext(spec), "b": TaskContext(spec)}, batch_size=2, max_context=64,
+                        temperature=1.0)  # fmt: skip
+    two.reset(None, "b", seeds=[3, 7])
+    obs = np.zeros(4, np.float32)
+    np.testing.assert_array_equal(one.step({1: obs})[1], two.step({1: obs})[1])  # same seed, same sample
+    with pytest.raises(ValueError, match="name the task"):
+        two.reset([0])
 
 
 def test_auto_precision_resolves_on_the_models_device(debug_model, monkeypatch):
@@ -230,3 +275,20 @@ def test_auto_precision_resolves_on_the_models_device(debug_model, monkeypatch):
     assert GatoPolicy(debug_model, spec, max_context=64).precision == "fp32"  # the library default: exact
     with pytest.raises(ValueError, match="must be 'auto', 'fp32' or 'bf16'"):
         GatoPolicy(debug_model, spec, max_context=64, precision="fp16")
+
+
+def test_cached_logits_equal_full_recompute_with_the_cpu_presets_embedding():
+    # the timestep summary sums a timestep's observation at its separator, so it is exact only because the
+    # policy appends a timestep's observation and its '|' in one forward (and prompts hold whole timesteps)
+    from gato.model import GatoModel, get_preset
+
+    torch.manual_seed(0)
+    model = GatoModel(get_preset("debug", value_embedding=True, observation_lookup=False, timestep_summary=True))
+    for table in (model.embed.value_dir, model.embed.step_dir, model.embed.step_grid):
+        table.weight.data.normal_()
+    model.eval()
+    spec = TimestepSpec(OBS, ACT)
+    policy = traced(GatoPolicy)(model, spec, prompt=_demo(spec, 5), batch_size=3, max_context=72)
+    _run(policy, 25, np.random.default_rng(0), reset_at=(9, 17))
+    assert policy.stats["prefills"] >= 3
+    assert _reference(model, policy) < 1e-4

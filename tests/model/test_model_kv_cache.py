@@ -89,19 +89,6 @@ def test_truncate_rolls_back_and_reset_rows_starts_rows_afresh():
         cache.truncate(5)
 
 
-def test_drop_oldest_shifts_keys_and_values():
-    model, batch = _setup(seed=4)
-    with torch.no_grad():
-        cache = model.new_cache(3, 32)
-        model(columns(batch, 0, 20), cache=cache, logits="none")
-        k_before = cache.k[:, :, :, 5:20].clone()
-        cache.drop_oldest(5)
-        assert cache.length == 15
-        torch.testing.assert_close(cache.k[:, :, :, :15], k_before, atol=0, rtol=0)
-        out = model(columns(batch, 20, 21), cache=cache, logits="last").logits
-    assert out.shape == (3, model.config.vocab_size) and torch.isfinite(out).all()
-
-
 def test_cache_batch_size_mismatch_raises():
     model, batch = _setup()
     with pytest.raises(ValueError, match="batch size"):

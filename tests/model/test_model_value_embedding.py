@@ -8,8 +8,8 @@ import torch.nn.functional as F
 from gato_synthetic import SyntheticSampler
 
 from gato.model import GatoConfig, GatoModel, get_preset
-from gato.model.modeling_gato import continuous_value
-from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET, KIND_CONTINUOUS
+from gato.model.modeling_gato import SUMMARY_VALUES, continuous_value
+from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET, KIND_CONTINUOUS, KIND_DISCRETE
 
 
 def _model(**kw) -> GatoModel:
@@ -174,3 +174,90 @@ def test_no_observation_lookup_drops_only_continuous_observation_rows():
     d = get_preset("debug").to_dict()
     del d["observation_lookup"]
     assert GatoConfig.from_dict(d).observation_lookup is True
+
+
+def test_value_octaves_add_fourier_features_to_continuous_tokens_only():
+    from gato.model.modeling_gato import value_features
+
+    c = torch.tensor([[0.0, 0.25, -0.5]])
+    phi = value_features(c, 5)  # c, sin(pi c), cos(pi c) - 1, sin(2 pi c), cos(2 pi c) - 1
+    assert phi.shape == (1, 3, 5)
+    torch.testing.assert_close(phi[0, 0], torch.zeros(5))  # non-continuous tokens (c = 0) get no value term
+    torch.testing.assert_close(phi[0, 1, 3], torch.tensor(1.0))  # sin(pi / 2)
+    batch = _batch()
+    linear, fourier = _model(value_embedding=True), _model(value_embedding=True, value_octaves=2)
+    assert fourier.embed.value_dir.weight.shape[1] == 5 * linear.embed.value_dir.weight.shape[1]
+    state = linear.state_dict()
+    state["embed.value_dir.weight"] = torch.cat([state["embed.value_dir.weight"]] + [torch.zeros_like(
+        state["embed.value_dir.weight"])] * 4, 1)  # fmt: skip
+    fourier.load_state_dict(state)
+    with torch.no_grad():
+        torch.testing.assert_close(fourier.embed(batch), linear.embed(batch))  # zero Fourier rows: the linear term
+        fourier.embed.value_dir.weight.normal_()
+        a, b = linear.embed(batch), fourier.embed(batch)
+    cont = batch["kind"] == KIND_CONTINUOUS
+    torch.testing.assert_close(a[~cont], b[~cont])
+    assert (a[cont] - b[cont]).abs().amax(-1).min() > 0
+    with pytest.raises(ValueError, match="value_octaves"):
+        GatoConfig(value_octaves=-1)
+    d = get_preset("debug").to_dict()
+    del d["value_octaves"]
+    assert GatoConfig.from_dict(d).value_octaves == 0
+
+
+def test_timestep_summary_adds_the_timestep_values_to_separators_only():
+    from gato.tokenizers.constants import SEPARATOR_ID
+
+    batch = _batch()
+    plain, summed = _model(value_embedding=True), _model(value_embedding=True, timestep_summary=True)
+    summed.load_state_dict(plain.state_dict(), strict=False)
+    summed.embed.step_dir.weight.data.normal_()
+    with torch.no_grad():
+        a, b = plain.embed(batch), summed.embed(batch)
+    tok = batch["tokens"]
+    sep = tok == SEPARATOR_ID
+    assert sep.sum() > 2
+    torch.testing.assert_close(a[~sep], b[~sep])
+    summed.embed.step_grid.weight.data.normal_()
+    with torch.no_grad():
+        b = summed.embed(batch)
+    obs = ~batch["is_action"]
+    cont, disc = obs & (batch["kind"] == KIND_CONTINUOUS), obs & (batch["kind"] == KIND_DISCRETE)
+    assert cont.any() and disc.any()
+    pos = batch["obs_pos"]
+    for r in range(tok.shape[0]):
+        start = 0
+        for t in sep[r].nonzero().flatten().tolist():
+            expect = torch.zeros(a.shape[-1])
+            for i in range(start, t):
+                if cont[r, i]:
+                    expect += continuous_value(tok[r, i]) * summed.embed.step_dir.weight[pos[r, i]]
+                elif disc[r, i]:
+                    expect += summed.embed.step_grid.weight[pos[r, i] * SUMMARY_VALUES + tok[r, i] % SUMMARY_VALUES]
+            torch.testing.assert_close(b[r, t] - a[r, t], expect, atol=1e-4, rtol=1e-4)
+            start = t + 1
+
+
+def test_timestep_summary_kv_cache_equals_recompute_in_whole_timestep_chunks():
+    from test_model_kv_cache import columns
+
+    from gato.tokenizers.constants import SEPARATOR_ID
+
+    model = _model(value_embedding=True, observation_lookup=False, timestep_summary=True, n_layer=3)
+    model.embed.step_dir.weight.data.normal_()
+    model.embed.step_grid.weight.data.normal_()
+    full_batch = _batch(train=False, t=96)
+    r = int((full_batch["tokens"] == SEPARATOR_ID).sum(1).argmax())  # the row with the most timesteps
+    batch = {k: v[r : r + 1] for k, v in full_batch.items() if k not in ("patches", "domain")}
+    before = int(full_batch["is_image"][:r].sum())
+    batch["patches"] = full_batch["patches"][before : before + int(batch["is_image"].sum())]
+    cuts = (batch["tokens"][0] == SEPARATOR_ID).nonzero().flatten().add(1).tolist()  # a chunk ends after a '|'
+    assert len(cuts) > 2
+    with torch.no_grad():
+        full = model(batch, logits="all").logits
+        cache = model.new_cache(batch_size=1, max_len=batch["tokens"].shape[1])
+        start = 0
+        for end in cuts:
+            out = model(columns(batch, start, end), cache=cache, logits="all").logits
+            torch.testing.assert_close(out, full[:, start:end], atol=1e-5, rtol=1e-5)
+            start = end

@@ -25,6 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="paper",
         help="how the 80%% expert-return threshold treats negative returns (gato.data.filter)",
     )
+    parser.add_argument(
+        "--tasks-module", nargs="+", default=[], metavar="MODULE",
+        help="your tasks: a module that calls gato.register_task, MODULE:FUNCTION returning tasks, or a .py file; "
+        "workers import it too (docs/byo_env.md)",
+    )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no tqdm progress bars")
     parser.add_argument("--json", action="store_true", help="print the summaries as JSON after the table")
 
@@ -39,6 +44,10 @@ def run(args: argparse.Namespace) -> int:
         ("--random-episodes", args.random_episodes, args.random_episodes >= 0, ">= 0"),
         ("--shard-episodes", args.shard_episodes, args.shard_episodes >= 1, ">= 1"),
     ])  # fmt: skip
+    if args.tasks_module:
+        from gato.data.registry import load_task_modules
+
+        load_task_modules(args.tasks_module)
     try:
         summaries = collect(
             args.tasks,

@@ -27,7 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--seed", type=int, default=EVAL_SEED_BASE,
       help=f"episode i of a task uses environment seed SEED + i (default: {EVAL_SEED_BASE}, apart from the seeds "
            "gato collect trained on: 0 + i by default)")  # fmt: skip
-    a("--data", default=None, help="dataset directory: prompts (kept demonstrations) and card.json returns")
+    a("--data", default=None,
+      help="dataset directory (the one gato collect --out wrote) or one task's directory in it: prompts (kept "
+           "demonstrations) and card.json returns")  # fmt: skip
+    a("--tasks-module", nargs="+", default=[], metavar="MODULE",
+      help="your tasks: a module that calls gato.register_task, MODULE:FUNCTION returning tasks, or a .py file; "
+           "workers import it too (docs/byo_env.md)")  # fmt: skip
     a("--temperature", type=float, default=0.0, help="0 = greedy; > 0 samples within each action token's range")
     a("--continuous-decode", choices=DECODES, default="median",
       help="greedy point of a continuous action dimension's bin distribution: median (default), mean, or mode "
@@ -61,6 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from gato.evaluate.suite import SuiteConfig, run_suite
 
+    if args.tasks_module:
+        from gato.data.registry import load_task_modules
+
+        load_task_modules(args.tasks_module)
     cfg = SuiteConfig(
         checkpoint=args.checkpoint, tasks=args.tasks, episodes=args.episodes, out=args.out, batch=args.batch,
         seed=args.seed, data=args.data, temperature=args.temperature, continuous_decode=args.continuous_decode,

@@ -26,6 +26,10 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         cfg = from_args(args)
+        if cfg.tasks_module:
+            from gato.data.registry import load_task_modules
+
+            load_task_modules(cfg.tasks_module)
         if cfg.init_from and cfg.preset:
             from gato.model import GatoConfig
             from gato.train.config import PRESET_DEFAULTS

@@ -50,14 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(args):
-    from gato.evaluate.suite import resolve_checkpoint
-    from gato.model import GatoModel
-    from gato.tokenizers.text import MODEL_FILE, TextTokenizer
+    """The checkpoint of ``--checkpoint`` on the CPU, with ``--tokenizer`` or its own (None without text)."""
+    from gato.inference.checkpoint import load_pretrained
 
-    ckpt = resolve_checkpoint(args.checkpoint)
-    model = GatoModel.from_pretrained(ckpt).eval()
-    tok = args.tokenizer or (ckpt if (ckpt / MODEL_FILE).is_file() else None)
-    return ckpt, model, TextTokenizer.load(tok) if tok else None
+    return load_pretrained(args.checkpoint, tokenizer=args.tokenizer)
 
 
 def _attention(args) -> int:
@@ -66,16 +62,16 @@ def _attention(args) -> int:
     from gato.viz.embeddings import load_tasks
 
     require([("--timesteps", args.timesteps, args.timesteps >= 1, ">= 1")])
-    ckpt, model, tok = _load(args)
-    (task,) = load_tasks([source_task_dir(args.data, args.task)], tok)
+    pre = _load(args)
+    (task,) = load_tasks([source_task_dir(args.data, args.task)], pre.tokenizer)
     if not 0 <= args.sequence < len(task.sequences):
         raise ValueError(f"--sequence {args.sequence} outside [0, {len(task.sequences)}) sequences of {args.task}")
     try:
-        maps = sequence_maps(model, task.sequences[args.sequence], units=args.timesteps, first_unit=args.first)
+        maps = sequence_maps(pre.model, task.sequences[args.sequence], units=args.timesteps, first_unit=args.first)
     except ValueError as e:  # name the flag rather than the function's argument
         raise ValueError(str(e).replace("first_unit=", "--first ")) from e
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    plot_maps(maps, args.out, heads=args.heads, title=f"{args.task}: layer-0 attention per head ({ckpt.name})")
+    plot_maps(maps, args.out, heads=args.heads, title=f"{args.task}: layer-0 attention per head ({pre.path.name})")
     print(f"{len(maps)} timesteps x {maps[0].maps.shape[0]} heads, {maps[0].grid[0]}x{maps[0].grid[1]} patches")
     print(f"wrote {args.out}")
     return 0
@@ -86,12 +82,11 @@ def _embeddings(args) -> int:
 
     require([("--windows", args.windows, args.windows >= 1, ">= 1"),
              ("--window", args.window, args.window >= 2, ">= 2 tokens")])  # fmt: skip
-    ckpt, model, tok = _load(args)
-    from gato.evaluate.suite import default_max_context
-
-    if args.window > (trained := default_max_context(ckpt)):
-        raise ValueError(f"--window {args.window}: must be <= {trained}, the sequence length {ckpt} was trained on")
-    tasks = load_tasks(args.data, tok)
+    pre = _load(args)
+    ckpt, model = pre.path, pre.model
+    if args.window > pre.seq_len:
+        raise ValueError(f"--window {args.window}: must be <= {pre.seq_len}, the sequence length {ckpt} was trained on")
+    tasks = load_tasks(args.data, pre.tokenizer)
     x, ids, doms = task_embeddings(model, tasks, windows=args.windows, window=args.window, layer=args.layer,
                                    seed=args.seed)  # fmt: skip
     pts = project_2d(x, seed=args.seed)

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from gato.data.store import load_episodes, shard_paths
+from gato.data.store import card_field, load_episodes, read_shards, shard_paths
 from gato.tokenizers.constants import KIND_TEXT
 from gato.tokenizers.sequence import TokenSequence
 
@@ -86,15 +86,17 @@ def timestep_boundaries(seq: TokenSequence) -> np.ndarray:
 
 
 # ---- episodes ---------------------------------------------------------------------------------------------
-def _spec(card: dict):
+def _spec(card: dict, task_dir):
     from gato.data.spaces import space_from_json
     from gato.tokenizers.spec import TimestepSpec
 
-    return TimestepSpec(space_from_json(card["observation_space"]), space_from_json(card["action_space"]))
+    obs, act = (space_from_json(card_field(card, k, task_dir)) for k in ("observation_space", "action_space"))
+    return TimestepSpec(obs, act)
 
 
 def _episode_texts(task_dir: Path, card: dict) -> list[str]:
-    cols = [f"observations.{f.key}" if f.key else "observations" for f in _spec(card).obs_fields if f.kind == "text"]
+    spec = _spec(card, task_dir)
+    cols = [f"observations.{f.key}" if f.key else "observations" for f in spec.obs_fields if f.kind == "text"]
     out: set[str] = set()
     for path in shard_paths(task_dir) if cols else []:
         try:
@@ -109,7 +111,7 @@ def _episode_texts(task_dir: Path, card: dict) -> list[str]:
 def load_episode_task(task_dir: Path, card: dict, text_tokenizer) -> TaskData:
     """Kept (§3.1-filtered) episodes of a task dir, each tokenized once with ``TimestepSpec.tokenize_episode``."""
     loaded = load_episodes(task_dir)
-    spec = _spec(card)
+    spec = _spec(card, task_dir)
     if spec.has_text and text_tokenizer is None:
         raise ValueError(f"{task_dir}: task has text observations but no text tokenizer was given")
     seqs = []
@@ -118,20 +120,17 @@ def load_episode_task(task_dir: Path, card: dict, text_tokenizer) -> TaskData:
             seqs.append(spec.tokenize_episode(ep.observations, ep.actions, text_tokenizer=text_tokenizer))
         except ValueError as e:
             raise ValueError(f"{task_dir}: episode {ep.index} cannot be tokenized: {e}") from e
-    return TaskData(
-        card["task"], card["domain"], seqs, [timestep_boundaries(s) for s in seqs], True, spec, list(loaded.errors)
-    )
+    task_id, domain = card_field(card, "task", task_dir), card_field(card, "domain", task_dir)
+    return TaskData(task_id, domain, seqs, [timestep_boundaries(s) for s in seqs], True, spec, list(loaded.errors))
 
 
 # ---- text ---------------------------------------------------------------------------------------------------
-def _read_docs(task_dir: Path) -> tuple[list[str], list[tuple[str, str]]]:
-    docs, errors = [], []
-    for path in shard_paths(task_dir):
-        try:
-            docs += pq.read_table(path, columns=["text"]).column("text").to_pylist()
-        except Exception as e:  # noqa: BLE001 - reported, the rest still loads
-            errors.append((path.name, f"{type(e).__name__}: {e}"))
-    return [d for d in docs if d], errors
+def _read_docs(task_dir: Path, warn: bool = True) -> tuple[list[str], list[tuple[str, str]]]:
+    def read(path):
+        return pq.read_table(path, columns=["text"]).column("text").to_pylist()
+
+    parts, errors = read_shards(task_dir, read, warn=warn)
+    return [d for part in parts for d in part if d], errors
 
 
 def load_text_task(task_dir: Path, card: dict, text_tokenizer) -> TaskData:
@@ -142,12 +141,11 @@ def load_text_task(task_dir: Path, card: dict, text_tokenizer) -> TaskData:
     eos = np.asarray([text_tokenizer.eos_id], np.int64)
     tokens = np.concatenate([np.concatenate([e, eos]) for e in enc]) if enc else np.zeros(0, np.int64)
     seq = TokenSequence.from_tokens(tokens, kind=KIND_TEXT, loss=True)
-    return TaskData(
-        card["task"], card["domain"], [seq] if len(seq) else [], [None] if len(seq) else [], False, None, errors
-    )
+    task_id, domain = card_field(card, "task", task_dir), card_field(card, "domain", task_dir)
+    return TaskData(task_id, domain, [seq] if len(seq) else [], [None] if len(seq) else [], False, None, errors)
 
 
 register_format("episodes", DataFormat(texts=_episode_texts, load=load_episode_task))
-register_format("text", DataFormat(texts=lambda d, c: _read_docs(d)[0], load=load_text_task))
+register_format("text", DataFormat(texts=lambda d, c: _read_docs(d, warn=False)[0], load=load_text_task))
 
 __all__ = ["FORMATS", "DataFormat", "TaskData", "get_format", "register_format"]

@@ -35,9 +35,18 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from gato.data import filter as flt
+from gato.data.layout import (  # noqa: F401  (re-exported: the store's names for its directory layout)
+    CARD,
+    card_field,
+    data_dir_kind,
+    find_task_dirs,
+    read_card,
+    shard_paths,
+    task_dir_in,
+    task_dir_name,
+)
 from gato.data.spaces import flat_spaces, leaf_dtype, space_from_json, space_to_json
 
-CARD = "card.json"
 SHARD_EPISODES = 64
 SHARD_BYTES = 64 << 20
 CARD_VERSION = 1
@@ -73,13 +82,6 @@ class Episode:
         return n + 8 * self.length
 
 
-def task_dir_name(task_id: str) -> str:
-    """Directory name of a task: its id with ``/`` replaced by ``__``."""
-    if not task_id or "__" in task_id or task_id.startswith("/"):
-        raise ValueError(f"task id {task_id!r} cannot name a directory (empty, leading '/', or contains '__')")
-    return task_id.replace("/", "__")
-
-
 def versions() -> dict[str, str | None]:
     """Installed versions of the packages that shape the data."""
     out = {}
@@ -112,33 +114,6 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 def write_card(task_dir: Path, card: dict) -> None:
     atomic_write_bytes(Path(task_dir) / CARD, json.dumps(card, indent=1, default=json_default).encode())
-
-
-def read_card(task_dir) -> dict:
-    path = Path(task_dir) / CARD
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no card.json (not a task directory)")
-    return json.loads(path.read_text())
-
-
-def find_task_dirs(paths) -> list[Path]:
-    """Task directories among ``paths``: each is a task dir (has ``card.json``) or a parent of task dirs."""
-    out: list[Path] = []
-    for p in map(Path, paths):
-        if (p / CARD).is_file():
-            out.append(p)
-        elif p.is_dir():
-            kids = sorted(c for c in p.iterdir() if (c / CARD).is_file())
-            if not kids:
-                raise ValueError(f"{p}: neither a task directory (card.json) nor a parent of task directories")
-            out += kids
-        else:
-            raise ValueError(f"data dir {p} does not exist")
-    return out
-
-
-def shard_paths(task_dir) -> list[Path]:
-    return sorted(Path(task_dir).glob("shard-*.parquet"))
 
 
 # ---- Arrow conversion ------------------------------------------------------------------------------------
@@ -387,22 +362,44 @@ class LoadedTask:
     errors: list[tuple[str, str]] = field(default_factory=list)
 
 
-def load_episodes(task_dir, *, apply_filter: bool = True) -> LoadedTask:
-    """Load every readable shard of ``task_dir`` (episodes sorted by index). With ``apply_filter`` only
-    episodes reaching ``card["filter"]["threshold"]`` are kept (§3.1). Corrupted or truncated shards are
-    reported by file name (a warning and :attr:`LoadedTask.errors`) and the others still load."""
-    task_dir = Path(task_dir)
-    card = read_card(task_dir)
-    obs_space, act_space = space_from_json(card["observation_space"]), space_from_json(card["action_space"])
-    episodes, errors = [], []
+def shard_problem(path: Path, e: Exception) -> str:
+    """One line naming an unreadable shard and what is wrong with it."""
+    msg = str(e)
+    if any(k in msg.lower() for k in ("magic bytes", "footer", "file size is")):
+        size = path.stat().st_size if path.is_file() else 0
+        return f"{path}: truncated or not a Parquet file ({size} bytes, no Parquet footer); delete it or collect again"
+    return f"{path}: unreadable Parquet shard ({type(e).__name__}: {msg.splitlines()[0] if msg else ''})"
+
+
+def read_shards(task_dir, read, *, warn: bool = True) -> tuple[list, list[tuple[str, str]]]:
+    """``read(path)`` of every shard of ``task_dir``: ``(results, errors)``. A bad shard among good ones is a
+    warning naming it (unless ``warn`` is False; the rest loads, ``errors`` holds ``(file name, message)``);
+    a task dir whose every shard is unreadable raises ``ValueError`` naming them: nothing is left to load."""
+    results, errors = [], []
     for path in shard_paths(task_dir):
         try:
-            episodes += table_to_episodes(pq.read_table(path), obs_space, act_space)
+            results.append(read(path))
         except Exception as e:  # noqa: BLE001 - reported, the rest still loads
-            msg = f"{type(e).__name__}: {e}"
-            warnings.warn(f"{task_dir.name}/{path.name}: cannot load shard: {msg}", stacklevel=2)
+            msg = shard_problem(path, e)
             errors.append((path.name, msg))
-    episodes.sort(key=lambda e: e.index)
+    if errors and not results:
+        more = f" (and {len(errors) - 1} more unreadable shard(s))" if len(errors) > 1 else ""
+        raise ValueError(errors[0][1] + more)
+    for _, msg in errors if warn else ():
+        warnings.warn(f"skipping a shard: {msg}", stacklevel=3)
+    return results, errors
+
+
+def load_episodes(task_dir, *, apply_filter: bool = True) -> LoadedTask:
+    """Load every readable shard of ``task_dir`` (episodes sorted by index). With ``apply_filter`` only
+    episodes reaching ``card["filter"]["threshold"]`` are kept (§3.1). Unreadable shards are handled by
+    :func:`read_shards`: reported by path while the others load, an error when none can be read."""
+    task_dir = Path(task_dir)
+    card = read_card(task_dir)
+    obs_space = space_from_json(card_field(card, "observation_space", task_dir))
+    act_space = space_from_json(card_field(card, "action_space", task_dir))
+    parts, errors = read_shards(task_dir, lambda path: table_to_episodes(pq.read_table(path), obs_space, act_space))
+    episodes = sorted((e for part in parts for e in part), key=lambda e: e.index)
     total = len(episodes)
     thr = (card.get("filter") or {}).get("threshold")
     if apply_filter and thr is not None:

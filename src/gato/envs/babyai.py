@@ -81,18 +81,27 @@ def babyai_env_ids() -> list[str]:
     return [env_id for env_id in gym.registry if env_id.startswith("BabyAI-")]
 
 
-class BabyAIEnv(gym.Wrapper):
+class BabyAIEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """A BabyAI level with standard spaces, quiet resets, ``info["success"]`` and a seedable factory.
+
+    ``env`` is a level id (``"BabyAI-GoToLocal-v0"``, built here with ``render_mode``) or an env made from one.
+    The second form, with the constructor arguments recorded (:class:`~gymnasium.utils.RecordConstructorArgs`),
+    is what lets Gymnasium rebuild the wrapper from ``env.spec`` (``gymnasium.make(env.spec)``, ``check_env``).
 
     ``seed`` given at construction seeds the first ``reset()`` that has no seed of its own, so that
     ``make_env(seed=s)`` followed by ``reset()`` is reproducible; ``reset(seed=s)`` always is.
     """
 
-    def __init__(self, env_id: str, seed: int | None = None, render_mode: str | None = None):
-        if not env_id.startswith("BabyAI-") or env_id not in gym.registry:
-            raise ValueError(f"env_id={env_id!r} is not a registered BabyAI level")
-        super().__init__(gym.make(env_id, render_mode=render_mode, disable_env_checker=True))
-        self.env_id = env_id
+    def __init__(self, env: str | gym.Env, seed: int | None = None, render_mode: str | None = None):
+        if isinstance(env, str):
+            if not env.startswith("BabyAI-") or env not in gym.registry:
+                raise ValueError(f"env_id={env!r} is not a registered BabyAI level")
+            env = gym.make(env, render_mode=render_mode, disable_env_checker=True)
+        elif render_mode is not None:
+            raise ValueError("BabyAIEnv(env, render_mode=...): render_mode applies to a level id; make the env with it")
+        gym.utils.RecordConstructorArgs.__init__(self, seed=seed)
+        super().__init__(env)
+        self.env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
         self._pending_seed = seed
         self.observation_space = spaces.Dict(
             {

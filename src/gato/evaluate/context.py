@@ -1,8 +1,7 @@
 """Building blocks of the deployment context (paper §2.4): prompts cut at timestep boundaries, per-step
-observation tokenization for many environments at once, and model batches with left padding.
-
-Left padding puts every row's newest token in the last column, so ``logits='last'`` reads all rows at once;
-padding slots are marked ``valid=False`` and the KV cache never lets a later token attend to them.
+observation tokenization for many environments at once, action tokens as context, and the per-row
+bookkeeping of batched logits and observations. The left-padded model batches, which text generation
+shares, live in :mod:`gato.inference.batch` (re-exported here).
 """
 
 from __future__ import annotations
@@ -12,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from gato.tokenizers import constants as C
-from gato.tokenizers.sequence import TokenSequence, collate
+from gato.inference.batch import left_padded_batch, padding, token_batch  # noqa: F401 (re-exported)
+from gato.tokenizers.sequence import TokenSequence
 from gato.tokenizers.spec import KINDS, TimestepSpec, flatten_dict
 
 
@@ -95,48 +94,6 @@ def action_sequence(spec: TimestepSpec, tokens, *, timestep: int = -1) -> TokenS
     seq.kind[:] = kinds[: len(tok)]  # a prefix of the action while it is being sampled
     seq.timestep[:] = timestep
     return seq
-
-
-def padding(n: int) -> TokenSequence:
-    return TokenSequence.from_tokens(np.zeros(n, np.int32), kind=C.KIND_SEPARATOR)
-
-
-def left_padded_batch(chunks: list[TokenSequence | None], *, targets: list[int] | None = None) -> dict:
-    """Batch dict of ``chunks`` (None = nothing for that row) left-padded to the longest, with ``valid``.
-
-    ``targets[b]``: mark the last ``targets[b]`` tokens of row ``b`` as loss targets, so the model's
-    ``logits='targets'`` returns the logits that predict them (parallel action sampling); every other
-    ``loss_mask`` is cleared."""
-    lengths = [len(c) if c is not None else 0 for c in chunks]
-    t = max(max(lengths), 1)
-    seqs = [TokenSequence.concat([padding(t - n), c]) if n else padding(t) for c, n in zip(chunks, lengths)]
-    batch = collate(seqs, t, train=False)
-    valid = torch.arange(t)[None, :] >= torch.tensor([t - n for n in lengths])[:, None]
-    batch["valid"] = valid
-    if targets is not None:
-        mask = torch.zeros_like(valid)
-        for b, k in enumerate(targets):
-            if k:
-                mask[b, t - k :] = True
-        batch["loss_mask"] = mask
-    return batch
-
-
-def token_batch(tokens: torch.Tensor, valid: torch.Tensor, kinds: torch.Tensor) -> dict:
-    """Batch dict of one action token per row (the autoregressive step after the first action token)."""
-    b = tokens.shape[0]
-    z = torch.zeros(b, 1, dtype=torch.long)
-    return {
-        "tokens": tokens.reshape(b, 1).long(),
-        "kind": kinds.reshape(b, 1).long(),
-        "is_action": torch.ones(b, 1, dtype=torch.bool),
-        "obs_pos": torch.full((b, 1), C.SHARED_POSITION, dtype=torch.long),
-        "is_image": torch.zeros(b, 1, dtype=torch.bool),
-        "patches": torch.zeros(0, C.PATCH_CHANNELS, C.PATCH_SIZE, C.PATCH_SIZE),
-        "patch_row": z,
-        "patch_col": z,
-        "valid": valid.reshape(b, 1),
-    }
 
 
 def split_targets(logits, order, counts, width: int, n_rows: int) -> torch.Tensor:

@@ -1,24 +1,31 @@
 """Gato deployed as a prompted control policy (paper §2.4, figure 3), batched over environments.
 
-Per environment (a batch *row*) the context is ``prompt + the current episode's timesteps``; each step appends
-the tokenized observation and the separator, then samples the action tokens one at a time (or all at once,
-appendix G), each restricted to its dimension's id range (:mod:`gato.evaluate.sampling`; logits are computed
-for action ids only), decodes them with :meth:`TimestepSpec.decode_action` and appends them to the context.
+Per environment (a batch *row*) the context is ``prompt + the current episode's timesteps``, tokenized as in
+training (appendix B). :meth:`BatchedPolicy.step` reads top to bottom:
 
-KV cache. A step's first action token comes from one forward over ``[previous step's last action token,
-observation, '|']``, every further one from a one-token forward. A token's keys/values depend only on the
-tokens it attends to and its index in the row's window (rotary positions), not on the cache column: rows
-of different lengths share one cache through ``valid=False`` padding, and a row's tokens can be rewritten or
-re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
+1. tokenize each observation: ``observation fields + '|'``;
+2. prefill: a row that starts an episode gets its task's prompt keys/values (computed once per task), a row
+   whose window would overflow drops its oldest timesteps and is re-prefilled;
+3. append the observation tokens to the cache: one forward over each row's chunk, whose last logits give
+   the first action token (with parallel sampling, all of them);
+4. sample the action tokens, each restricted to its dimension's id range (:mod:`gato.evaluate.sampling`;
+   logits are computed for action ids only): one at a time, each fed back through a one-token forward (§2.4),
+   or all at once (appendix G);
+5. decode them (:meth:`TimestepSpec.decode_action`) and append them to the row's window.
+
+KV cache. A step's chunk is ``[previous step's last action token, observation, '|']``. A token's keys/values
+depend only on the tokens it attends to and its index in the row's window (rotary positions), not on the
+cache column: rows of different lengths share one cache through ``valid=False`` padding, and a row's tokens
+can be rewritten or re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
 
 Window overflow (defined behaviour). No forward sees more than ``max_context`` tokens of a row. When its next
 step would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at
 most ``overflow_keep`` of the room the prompt leaves (so re-prefills are rare), and that row alone is
 re-prefilled: the task's cached prompt keys/values, then one forward over the kept timesteps of the cut rows.
-Logits equal a full recompute over the same window (tested), and a row's window depends only on its own
-episode, never on the batch. This matches training (windows start at timestep boundaries, positions are local
-to a timestep, and prompted sequences, §2.3, are a prompt followed by a window of the episode). The paper
-deployed with Transformer-XL memory instead (§2.4), whose logits match no recompute.
+Logits equal a full recompute over the same window (:mod:`gato.evaluate.reference`, tested), and a row's
+window depends only on its own episode, never on the batch. This matches training (windows start at timestep
+boundaries, positions are local to a timestep, and prompted sequences, §2.3, are a prompt followed by a window
+of the episode). The paper deployed with Transformer-XL memory instead (§2.4), whose logits match no recompute.
 
 Parallel action sampling (appendix G): with zeroed action input embeddings (``config.zero_action_inputs``),
 the step's chunk ends with A placeholder action tokens; the logits at the separator and the first A-1
@@ -37,29 +44,35 @@ from gato.evaluate.context import (
     TaskContext,
     action_sequence,
     index_tree,
-    left_padded_batch,
     split_targets,
     stack_trees,
-    token_batch,
     tokenize_observations,
 )
 from gato.evaluate.sampling import DECODES, sample_restricted
+from gato.inference.batch import left_padded_batch, token_batch
 from gato.tokenizers.constants import CONTINUOUS_OFFSET
-from gato.tokenizers.sequence import TokenSequence, collate
+from gato.tokenizers.sequence import TokenSequence
 from gato.tokenizers.spec import KINDS, TimestepSpec
 
 
 class _Task:
+    """A task's spec and prompt, its action dimensions' id ranges ``[lo, hi)`` and kinds (A,), and the prompt's
+    keys/values once computed."""
+
     def __init__(self, ctx: TaskContext):
         self.spec, self.text_tokenizer = ctx.spec, ctx.text_tokenizer
         self.prompt = ctx.prompt if ctx.prompt is not None and len(ctx.prompt) else TokenSequence.empty()
         lo, hi = ctx.spec.action_token_ranges()
         self.lo, self.hi, self.n_act = torch.from_numpy(lo), torch.from_numpy(hi), len(lo)
         self.kinds = torch.tensor([KINDS[f.kind] for f in ctx.spec.action_fields for _ in range(f.size)])
+        # parallel sampling's A placeholder action tokens at timestep 0 (ids ignored: zeroed action inputs)
+        self.placeholders = action_sequence(ctx.spec, lo, timestep=0)
         self.kv: tuple[torch.Tensor, torch.Tensor] | None = None
 
 
 class _Row:
+    """One environment's episode: the whole timesteps of its window and what the cache holds of them."""
+
     def __init__(self):
         self.task: str | None = None
         self.hist: deque[TokenSequence] = deque()  # whole timesteps of the episode kept in the window
@@ -72,18 +85,15 @@ class _Row:
 class BatchedPolicy:
     """``batch_size`` rows, each acting in one of ``tasks`` (rows of different tasks share every forward).
 
-    ``reset(rows, task, seeds)`` starts episodes, ``step({row: observation})`` returns ``{row: action}``.
-    ``use_cache=False`` recomputes the whole window for every token (reference and benchmark).
-    ``trace=True`` records ``(row, window, logits)`` for every sampled token (tests).
+    ``reset(rows, task, seeds)`` starts episodes, ``step({row: observation})`` returns ``{row: action}``,
+    ``release(rows)`` idles rows. The full-recompute reference is :mod:`gato.evaluate.reference`.
     """
 
     def __init__(self, model, tasks: dict[str, TaskContext], *, batch_size: int = 1, temperature: float = 0.0,
-                 parallel_actions: bool = False, max_context: int = 1024, use_cache: bool = True,
-                 overflow_keep: float = 0.5, seed: int = 0, trace: bool = False, precision: str = "fp32",
-                 continuous_decode: str = "median"):  # fmt: skip
+                 parallel_actions: bool = False, max_context: int = 1024, overflow_keep: float = 0.5,
+                 seed: int = 0, precision: str = "fp32", continuous_decode: str = "median"):  # fmt: skip
         if continuous_decode not in DECODES:
             raise ValueError(f"continuous_decode={continuous_decode!r} must be one of {DECODES}")
-        self.continuous_decode = continuous_decode
         if batch_size < 1 or max_context < 2:
             raise ValueError(f"batch_size={batch_size} must be >= 1 and max_context={max_context} >= 2")
         if not 0.0 <= overflow_keep <= 1.0:
@@ -106,6 +116,7 @@ class BatchedPolicy:
         # bf16: forwards under autocast (as in training) with bf16 caches, so no per-layer cast of the cache
         self.precision = precision
         self._cache_dtype = torch.bfloat16 if precision == "bf16" else None
+        self.continuous_decode = continuous_decode
         self.tasks = {k: _Task(c) for k, c in tasks.items()}
         # logits only over the ids some action can take (~10^3 of ~3.3*10^4): column i is id vocab_lo + i
         self.vocab_lo = min(int(t.lo.min()) for t in self.tasks.values()) if self.tasks else 0
@@ -121,9 +132,8 @@ class BatchedPolicy:
         # twice the window (+ the longest action, fed after the chunk): rows of different chunk lengths leave
         # padding slots, freed by compact(); after it the cache holds <= max_context + 1 keys per row
         a_max = max((t.n_act for t in self.tasks.values()), default=1)
-        self.cache = self._new_cache(batch_size, 2 * max_context + a_max) if use_cache else None
+        self.cache = self._new_cache(batch_size, 2 * max_context + a_max)
         self.rows = [_Row() for _ in range(batch_size)]
-        self.trace: list | None = [] if trace else None
         # cuts: windows cut at overflow; prefills: cut rows re-prefilled (some timesteps kept); prefill_forwards:
         # forwards spent on prompts and re-prefills; compactions: cache re-packings (no forward)
         self.stats = {"forwards": 0, "tokens": 0, "cuts": 0, "prefills": 0, "prefill_forwards": 0,
@@ -131,11 +141,16 @@ class BatchedPolicy:
         self._episodes = 0
 
     # ---- episodes --------------------------------------------------------------------------------------
-    def reset(self, rows, task: str, seeds=None) -> None:
-        """Start a new episode of ``task`` on ``rows``; ``seeds`` seed each row's sampling generator."""
+    def reset(self, rows=None, task: str | None = None, seeds=None) -> None:
+        """Start a new episode of ``task`` on ``rows`` (None: every row; ``task`` None: the policy's only task).
+        ``seeds`` seed each row's sampling generator (None: drawn from ``seed``, the row and an episode count)."""
+        if task is None:
+            if len(self.tasks) != 1:
+                raise ValueError(f"reset: name the task of the new episodes, one of {sorted(self.tasks)}")
+            task = next(iter(self.tasks))
         if task not in self.tasks:
             raise ValueError(f"unknown task {task!r}; policy tasks: {sorted(self.tasks)}")
-        rows = list(rows)
+        rows = range(self.batch_size) if rows is None else list(rows)
         for i, r in enumerate(rows):
             row = self._row(r)
             row.task, row.hist, row.pending, row.stale, row.steps = task, deque(), TokenSequence.empty(), True, 0
@@ -167,36 +182,36 @@ class BatchedPolicy:
             raise ValueError(f"row {r} outside [0, {self.batch_size})")
         return self.rows[r]
 
-    # ---- one step --------------------------------------------------------------------------------------
+    # ---- one step: observation -> action ---------------------------------------------------------------
     @torch.inference_mode()
     def step(self, observations: dict[int, object]) -> dict[int, object]:
-        """Actions for ``{row: observation}`` (rows with an episode); one batched forward per token."""
+        """Actions for ``{row: observation}`` (rows with an episode), steps 1-5 of the module docstring."""
         rows = sorted(observations)
-        if not rows:
-            return {}
         for r in rows:
             if self._row(r).task is None:
                 raise ValueError(f"row {r} has no episode: call reset([{r}], task) first")
-        new = self._tokenize(rows, observations)
+        if not rows:
+            return {}
         n_act = {r: self.tasks[self.rows[r].task].n_act for r in rows}
         a_max = max(n_act.values())
-        extra = 0 if self.parallel else a_max - 1  # one-token forwards after the chunk
-        if self.cache is not None:
-            logits = self._advance_cached(rows, new, n_act, extra)
-        else:
-            self._trim(rows, new, n_act)
-            logits = self._full(rows, {r: TokenSequence.concat([self.window(r), new[r]]) for r in rows}, n_act)
-        if self.parallel:
-            tokens = torch.zeros(self.batch_size, a_max, dtype=torch.long)
+        obs = self._tokenize(rows, observations)  # {row: observation + '|' (+ A placeholders, appendix G)}
+        self._prefill(rows, obs)
+        logits = self._append_observations(rows, obs)  # (B, V), or (B, A, V) with parallel sampling
+        tokens = torch.zeros(self.batch_size, a_max, dtype=torch.long)  # (B, A)
+        if self.parallel:  # appendix G: every action token from the one forward
             for r in rows:
-                t = self.tasks[self.rows[r].task]
-                tokens[r, : t.n_act] = self._sample(logits[r, : t.n_act], t.lo, t.hi, [r] * t.n_act)
-                self._record(r, TokenSequence.concat([self.window(r), new[r]]), logits[r, : t.n_act])
-        else:
-            tokens = self._sample_autoregressive(rows, new, n_act, a_max, logits)
-        return self._finish(rows, new, n_act, a_max, tokens)
+                n = n_act[r]
+                tokens[r, :n] = self._sample([r] * n, range(n), logits[r, :n])
+        else:  # §2.4: one token at a time, each fed back for the next one's logits
+            for j in range(a_max):
+                has = [r for r in rows if j < n_act[r]]  # shorter actions end early
+                tokens[has, j] = self._sample(has, [j] * len(has), logits[has])
+                if j < a_max - 1:
+                    logits = self._append_action_token(has, obs, tokens, j)  # (B, V)
+        return self._append_actions(rows, obs, tokens)
 
     def _tokenize(self, rows, observations) -> dict[int, TokenSequence]:
+        """Each row's observation as ``fields + '|'`` at its episode's timestep, one vectorized call per task."""
         out: dict[int, TokenSequence] = {}
         for key in sorted({self.rows[r].task for r in rows}):
             t = self.tasks[key]
@@ -204,51 +219,68 @@ class BatchedPolicy:
             seqs = tokenize_observations(t.spec, [observations[r] for r in group], t.text_tokenizer)
             for r, s in zip(group, seqs):
                 s = s.with_timestep_offset(self.rows[r].steps - int(s.timestep[0]))
-                if self.parallel:  # placeholders; their ids are ignored (zeroed action inputs)
-                    s = TokenSequence.concat(
-                        [s, action_sequence(t.spec, np.asarray(t.lo), timestep=self.rows[r].steps)]
-                    )
+                if self.parallel:
+                    s = TokenSequence.concat([s, t.placeholders.with_timestep_offset(self.rows[r].steps)])
                 out[r] = s
         return out
 
-    def _sample(self, logits, lo, hi, rows) -> torch.Tensor:
+    def _prefill(self, rows, obs) -> None:
+        """Make room for this step: cut windows that would overflow, write the window keys of rows that were
+        cut or start an episode, and free padding slots when the step's chunk would push the cache past 5/4
+        of ``max_context`` (every row's window fits in ``max_context``; the cache holds twice that)."""
+        cut = self._trim(rows, obs)
+        stale = [r for r, row in enumerate(self.rows) if row.stale and row.task is not None]
+        refill = sorted(set(cut) | set(stale))
+        if refill:
+            keys = self._window_keys(refill, cut)
+            for r in refill:  # write_row hides all of the row's old tokens
+                self.cache.write_row(r, *keys[r])
+                self.rows[r].stale, self.rows[r].pending = False, TokenSequence.empty()
+        extra = 0 if self.parallel else max(self.tasks[self.rows[r].task].n_act for r in rows) - 1
+        width = max(len(self.rows[r].pending) + len(obs[r]) for r in rows) + extra  # + one-token forwards
+        if self.cache.length + width > self.max_context * 5 // 4:
+            self.stats["compactions"] += 1
+            self.cache.compact()
+
+    def _append_observations(self, rows, obs) -> torch.Tensor:
+        """One forward over every row's chunk ``[pending token, observation, '|']``, left-padded so each row's
+        newest token sits in the last column; returns the first action token's logits (B, V), or with parallel
+        sampling the logits of all A action tokens (B, A, V). :meth:`_append_actions` sets the next ``pending``."""
+        chunks = [TokenSequence.concat([self.rows[r].pending, obs[r]]) if r in obs else None
+                  for r in range(self.batch_size)]  # fmt: skip
+        if not self.parallel:
+            return self._forward(left_padded_batch(chunks), cache=self.cache, logits="last")
+        n_act = [self.tasks[self.rows[r].task].n_act if r in obs else 0 for r in range(self.batch_size)]
+        logits = self._forward(left_padded_batch(chunks, targets=n_act), cache=self.cache, logits="targets")
+        with_chunk = [r for r in range(self.batch_size) if n_act[r]]
+        return split_targets(logits, with_chunk, [n_act[r] for r in with_chunk], max(n_act), self.batch_size)
+
+    def _sample(self, rows, dims, logits) -> torch.Tensor:
+        """Ids (N,) for ``logits`` (N, V): entry i is action dimension ``dims[i]`` of row ``rows[i]``, drawn
+        from that dimension's id range with the row's own generator."""
+        tasks = [self.tasks[self.rows[r].task] for r in rows]
+        lo = torch.stack([t.lo[d] for t, d in zip(tasks, dims)])
+        hi = torch.stack([t.hi[d] for t, d in zip(tasks, dims)])
         gens = [self.rows[r].gen for r in rows] if self.temperature > 0 else None
         a = self.vocab_lo
-        cont = torch.as_tensor(lo) >= CONTINUOUS_OFFSET  # continuous bins are ids [CONTINUOUS_OFFSET, SEPARATOR_ID)
+        cont = lo >= CONTINUOUS_OFFSET  # continuous bins are ids [CONTINUOUS_OFFSET, SEPARATOR_ID)
         return a + sample_restricted(logits, lo - a, hi - a, temperature=self.temperature, generators=gens,
                                      decode=self.continuous_decode, continuous=cont)  # fmt: skip
 
-    def _sample_autoregressive(self, rows, new, n_act, a_max, logits) -> torch.Tensor:
-        tokens = torch.zeros(self.batch_size, a_max, dtype=torch.long)
-        for j in range(a_max):
-            has = [r for r in rows if j < n_act[r]]
-            lo = torch.stack([self.tasks[self.rows[r].task].lo[j] for r in has])
-            hi = torch.stack([self.tasks[self.rows[r].task].hi[j] for r in has])
-            tokens[has, j] = self._sample(logits[has], lo, hi, has)
-            if self.trace is not None:
-                for r in has:
-                    t = self.tasks[self.rows[r].task]
-                    sampled = action_sequence(t.spec, tokens[r, :j].numpy())
-                    self._record(r, TokenSequence.concat([self.window(r), new[r], sampled]), logits[r])
-            if j == a_max - 1:
-                break
-            feed = [r for r in rows if j < n_act[r]]  # the token just sampled (shorter actions end early)
-            if self.cache is not None:
-                valid = torch.zeros(self.batch_size, dtype=torch.bool)
-                valid[feed] = True
-                kinds = torch.zeros(self.batch_size, dtype=torch.long)
-                kinds[feed] = torch.stack([self.tasks[self.rows[r].task].kinds[j] for r in feed])
-                logits = self._forward(token_batch(tokens[:, j], valid, kinds), cache=self.cache, logits="last")
-            else:
-                windows = {}
-                for r in rows:
-                    t = self.tasks[self.rows[r].task]
-                    act = action_sequence(t.spec, tokens[r, : min(j + 1, t.n_act)].numpy())
-                    windows[r] = TokenSequence.concat([self.window(r), new[r], act])
-                logits = self._full(rows, windows, None)
-        return tokens
+    def _append_action_token(self, rows, obs, tokens, j) -> torch.Tensor:
+        """Feed action token ``j`` of ``rows`` (every other row a padding slot) in a one-token forward; returns
+        the next action token's logits (B, V). ``obs`` is the step's observations, for the reference."""
+        valid = torch.zeros(self.batch_size, dtype=torch.bool)
+        valid[rows] = True
+        kinds = torch.zeros(self.batch_size, dtype=torch.long)
+        kinds[rows] = torch.stack([self.tasks[self.rows[r].task].kinds[j] for r in rows])
+        return self._forward(token_batch(tokens[:, j], valid, kinds), cache=self.cache, logits="last")
 
-    def _finish(self, rows, new, n_act, a_max, tokens) -> dict[int, object]:
+    def _append_actions(self, rows, obs, tokens) -> dict[int, object]:
+        """Decode each row's action tokens and append ``observation + action`` to its window as one timestep.
+        Sampling one token at a time feeds every action token but the last of the longest actions: that one
+        is ``pending`` and opens the next step's chunk."""
+        a_max = tokens.shape[1]
         actions: dict[int, object] = {}
         for key in sorted({self.rows[r].task for r in rows}):
             t = self.tasks[key]
@@ -256,17 +288,16 @@ class BatchedPolicy:
             decoded = t.spec.decode_action(tokens[group, : t.n_act].numpy())
             for i, r in enumerate(group):
                 row = self.rows[r]
-                obs = new[r][: len(new[r]) - t.n_act] if self.parallel else new[r]
+                o = obs[r][: len(obs[r]) - t.n_act] if self.parallel else obs[r]  # without the placeholders
                 act = action_sequence(t.spec, tokens[r, : t.n_act].numpy(), timestep=row.steps)
-                row.hist.append(TokenSequence.concat([obs, act]))
-                fed_all = self.parallel or self.cache is None or t.n_act < a_max
-                row.pending = TokenSequence.empty() if fed_all else act[t.n_act - 1 :]
+                row.hist.append(TokenSequence.concat([o, act]))
+                row.pending = act[t.n_act - 1 :] if not self.parallel and t.n_act == a_max else TokenSequence.empty()
                 row.steps += 1
                 actions[r] = index_tree(decoded, i)
         return actions
 
     # ---- context management ----------------------------------------------------------------------------
-    def _trim(self, rows, new, n_act) -> list[int]:
+    def _trim(self, rows, obs) -> list[int]:
         """Rows whose window + this step would exceed ``max_context`` drop their oldest whole timesteps until
         the episode part holds at most ``overflow_keep`` of the room the prompt leaves; returns those rows.
         Each row is cut on its own and only by its own sizes, so its context never depends on the batch."""
@@ -274,7 +305,7 @@ class BatchedPolicy:
         for r in rows:
             row = self.rows[r]
             p = len(self.tasks[row.task].prompt)
-            need = len(new[r]) + (0 if self.parallel else n_act[r] - 1)
+            need = len(obs[r]) + (0 if self.parallel else self.tasks[row.task].n_act - 1)
             size = p + sum(len(u) for u in row.hist) + need
             if size <= self.max_context:
                 continue
@@ -289,34 +320,6 @@ class BatchedPolicy:
             cut.append(r)
         self.stats["cuts"] += len(cut)
         return cut
-
-    def _advance_cached(self, rows, new, n_act, extra) -> torch.Tensor:
-        cache = self.cache
-        cut = self._trim(rows, new, n_act)
-        stale = [r for r, row in enumerate(self.rows) if row.stale and row.task is not None]
-        refill = sorted(set(cut) | set(stale))
-        if refill:
-            contents = self._window_keys(refill, cut)
-            for r in refill:  # write_row hides all of the row's old tokens
-                cache.write_row(r, *contents[r])
-                self.rows[r].stale, self.rows[r].pending = False, TokenSequence.empty()
-        width = max(len(self.rows[r].pending) + len(new[r]) for r in rows) + extra
-        if cache.length + width > self.max_context * 5 // 4:  # (the cache holds 2 * max_context + a_max)
-            self.stats["compactions"] += 1
-            cache.compact()  # free padding slots (attention scans them); every window fits in max_context
-        chunks = [
-            TokenSequence.concat([self.rows[r].pending, new[r]]) if r in new else None for r in range(self.batch_size)
-        ]
-        for r in rows:
-            self.rows[r].pending = TokenSequence.empty()
-        targets = [n_act.get(r, 0) for r in range(self.batch_size)] if self.parallel else None
-        batch = left_padded_batch(chunks, targets=targets)
-        logits = self._forward(batch, cache=cache, logits="targets" if self.parallel else "last")
-        if not self.parallel:
-            return logits
-        with_chunk = [r for r in range(self.batch_size) if targets[r]]
-        counts = [targets[r] for r in with_chunk]
-        return split_targets(logits, with_chunk, counts, max(n_act.values()), self.batch_size)
 
     def _prompt_keys(self, task: str) -> tuple[torch.Tensor, torch.Tensor]:
         """The task's prompt keys/values (n_layer, n_head, p, head_dim), computed once and reused by every
@@ -350,26 +353,6 @@ class BatchedPolicy:
             out[r] = sub.rows_keys(i)
         return out
 
-    def _full(self, rows, windows: dict[int, TokenSequence], n_act) -> torch.Tensor:
-        """No cache: logits for each row from a forward over its whole window (rows grouped by length)."""
-        v = self.vocab_hi - self.vocab_lo
-        width = max(n_act.values()) if self.parallel else 0
-        out = torch.zeros(self.batch_size, width, v) if self.parallel else torch.zeros(self.batch_size, v)
-        by_len: dict[int, list[int]] = {}
-        for r in rows:
-            by_len.setdefault(len(windows[r]), []).append(r)
-        for n, group in by_len.items():
-            batch = collate([windows[r] for r in group], n, train=False)
-            if self.parallel:
-                batch["loss_mask"] = torch.zeros_like(batch["valid"])
-                for i, r in enumerate(group):
-                    batch["loss_mask"][i, n - n_act[r] :] = True
-                res = self._forward(batch, logits="targets")
-                out[group] = split_targets(res, range(len(group)), [n_act[r] for r in group], width, len(group))
-            else:
-                out[group] = self._forward(batch, logits="last")
-        return out
-
     def _new_cache(self, batch_size: int, max_len: int):
         return self.model.new_cache(batch_size, max_len, dtype=self._cache_dtype)
 
@@ -384,10 +367,6 @@ class BatchedPolicy:
         self.stats["tokens"] += int(batch["tokens"].numel())
         return None if out.logits is None else out.logits.float().cpu()
 
-    def _record(self, r, window, logits) -> None:
-        if self.trace is not None:
-            self.trace.append((r, window, logits.clone()))
-
 
 class GatoPolicy(BatchedPolicy):
     """One task's policy over ``batch_size`` environments (one row each), see the module docstring.
@@ -395,6 +374,7 @@ class GatoPolicy(BatchedPolicy):
     ``select_action(observations)``: a list of B observations (None for rows to skip) returns a list of B
     actions (None where skipped); a batched structure (leading dim B, as Gymnasium vector envs give)
     returns batched actions. ``act(observation)`` is the single-environment convenience (batch_size 1).
+    ``reset(rows)`` restarts rows (all when None), as :meth:`BatchedPolicy.reset` with the one task.
     """
 
     TASK = "task"
@@ -407,9 +387,6 @@ class GatoPolicy(BatchedPolicy):
                          parallel_actions=parallel_actions, max_context=max_context, **kwargs)  # fmt: skip
         self.spec = spec
         self.reset()
-
-    def reset(self, rows=None, seeds=None) -> None:  # noqa: D102 - see class docstring
-        super().reset(range(self.batch_size) if rows is None else rows, self.TASK, seeds)
 
     def select_action(self, observations):
         if isinstance(observations, list):

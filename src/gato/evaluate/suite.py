@@ -30,6 +30,7 @@ import numpy as np
 from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
+from gato.inference.checkpoint import default_max_context, load_pretrained, resolve_checkpoint  # noqa: F401
 from gato.utils.decoding import DECODES
 from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
 from gato.utils.seeds import EVAL_SEED_BASE, collection_overlap
@@ -64,7 +65,7 @@ class SuiteConfig:
 
     def validate(self) -> None:
         """Reject bad settings up front, naming the ``gato eval`` flag and the allowed range."""
-        from gato.data.store import CARD
+        from gato.data.store import data_dir_kind
         from gato.utils.checks import require
 
         checks = [
@@ -84,14 +85,7 @@ class SuiteConfig:
         ]  # fmt: skip
         require(checks)
         if self.data is not None:
-            d = Path(self.data)
-            if not d.is_dir():
-                raise FileNotFoundError(f"--data {self.data}: no such directory (pass the directory of task dirs)")
-            if (d / CARD).is_file():
-                raise ValueError(
-                    f"--data {self.data} is one task's directory (it holds {CARD}): pass its parent, the "
-                    "directory of task dirs that `gato collect --out` wrote"
-                )
+            data_dir_kind(self.data, "--data")  # a dataset root or one task's directory
 
 
 SEED_RULE = (
@@ -102,39 +96,13 @@ SEED_RULE = (
 keeps evaluation episodes off the training episodes' initial states."""
 
 
-def resolve_checkpoint(path: str) -> Path:
-    """A directory with ``model.safetensors``, or a training run directory (its latest checkpoint)."""
-    from gato.model.modeling_gato import WEIGHTS_FILE
-
-    p = Path(path)
-    if (p / WEIGHTS_FILE).is_file():
-        return p
-    if p.is_dir():
-        from gato.train.checkpoint import latest_checkpoint
-
-        latest = latest_checkpoint(p)
-        if latest is not None and (Path(latest) / WEIGHTS_FILE).is_file():
-            return Path(latest)
-    raise FileNotFoundError(f"--checkpoint {path}: no {WEIGHTS_FILE} there and no complete checkpoint-<step> inside")
-
-
-def default_max_context(ckpt: Path) -> int:
-    """The training sequence length recorded in ``trainer_state.json``, else the paper's 1024."""
-    state = ckpt / "trainer_state.json"
-    if state.is_file():
-        seq_len = json.loads(state.read_text()).get("train_config", {}).get("seq_len")
-        if seq_len:
-            return int(seq_len)
-    return 1024
-
-
 def _card(data: str | None, task_id: str) -> tuple[Path | None, dict | None]:
     if data is None:
         return None, None
-    from gato.data.store import CARD, read_card, task_dir_name
+    from gato.data.store import read_card, task_dir_in
 
-    d = Path(data) / task_dir_name(task_id)
-    return (d, read_card(d)) if (d / CARD).is_file() else (None, None)
+    d = task_dir_in(data, task_id, "--data")
+    return (d, read_card(d)) if d is not None else (None, None)
 
 
 def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: int) -> tuple[EvalTask, dict]:
@@ -227,7 +195,6 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
 
     from gato.data.registry import resolve_patterns
     from gato.evaluate.report import task_summary, write_report
-    from gato.model import GatoModel
 
     cfg.validate()
     precision, why = resolve_precision(cfg.precision, cfg.device)
@@ -237,15 +204,9 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         from gato.evaluate.video import require_video
 
         require_video()
-    ckpt = resolve_checkpoint(cfg.checkpoint)
-    model = GatoModel.from_pretrained(ckpt, map_location=cfg.device).eval()
-    text_tokenizer = None
-    tok_path = Path(cfg.tokenizer) if cfg.tokenizer else ckpt
-    if cfg.tokenizer or (ckpt / "tokenizer.model").is_file():
-        from gato.tokenizers.text import TextTokenizer
-
-        text_tokenizer = TextTokenizer.load(tok_path)
-    max_context = cfg.max_context or default_max_context(ckpt)
+    pre = load_pretrained(cfg.checkpoint, tokenizer=cfg.tokenizer, device=cfg.device)
+    ckpt, model, text_tokenizer = pre.path, pre.model, pre.tokenizer
+    max_context = cfg.max_context or pre.seq_len
     vl_patterns = [p for p in cfg.tasks if p.split("/", 1)[0] in VL_DOMAINS]
     control_patterns = [p for p in cfg.tasks if p not in vl_patterns]
 

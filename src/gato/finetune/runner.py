@@ -122,12 +122,12 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     import torch
 
     from gato.data.sampler import MixtureSampler
-    from gato.evaluate.suite import default_max_context, resolve_checkpoint
     from gato.finetune import protocol, subsets
     from gato.finetune.evaluation import TaskEvaluator
     from gato.finetune.smoothing import moving_average, smoothed_steps
-    from gato.model import GatoConfig, GatoModel
-    from gato.tokenizers.text import MODEL_FILE, TextTokenizer
+    from gato.inference.checkpoint import load_pretrained
+    from gato.model import GatoModel
+    from gato.tokenizers.text import MODEL_FILE
     from gato.train import TrainConfig, latest_checkpoint, train
     from gato.train.config import FINETUNE_LR, PRESET_DEFAULTS
 
@@ -139,11 +139,15 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     out = Path(cfg.out)
     if (out / RESULTS_FILE).exists() or (out / "train").exists():
         raise ValueError(f"--out {out} already holds a fine-tuning run; choose another directory")
-    ckpt = resolve_checkpoint(cfg.checkpoint)  # before anything is written: a wrong path leaves no empty --out
-    out.mkdir(parents=True, exist_ok=True)
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
-    config = GatoConfig.load(ckpt)
+    # loaded before anything is written, so a wrong path or a bad file leaves no empty --out; training loads
+    # the weights again from init_from, so only what describes them is kept here
+    pre = load_pretrained(cfg.checkpoint, tokenizer=cfg.tokenizer)
+    ckpt, config, tokenizer, trained_len = pre.path, pre.config, pre.tokenizer, pre.seq_len
+    del pre
+    tok_path = Path(cfg.tokenizer) if cfg.tokenizer else (ckpt if tokenizer is not None else None)
+    out.mkdir(parents=True, exist_ok=True)
     verified = False
     if not cfg.allow_seen_task:
         verified = protocol.assert_checkpoint_heldout(ckpt, cfg.task)
@@ -159,9 +163,6 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     ret_of = dict(zip(idx.tolist(), rets.tolist()))
     log(f"few-shot subset: {len(chosen)} episodes of {cfg.task} (cascade seed {cfg.seed}) -> {subset_dir}")
 
-    tok_path = Path(cfg.tokenizer) if cfg.tokenizer else (ckpt if (ckpt / MODEL_FILE).is_file() else None)
-    tokenizer = TextTokenizer.load(tok_path) if tok_path is not None else None
-
     init = ckpt
     if cfg.from_scratch:
         init = out / "scratch-init"
@@ -172,7 +173,7 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     preset = config.name if config.name in PRESET_DEFAULTS else "tiny"  # every preset-dependent field is set below
     lr = cfg.lr if cfg.lr is not None else (scratch_lr(config.name) if cfg.from_scratch else FINETUNE_LR)
     batch = cfg.batch_size or default_batch_size(config.name, cfg.device)
-    seq_len = cfg.seq_len or default_max_context(ckpt)
+    seq_len = cfg.seq_len or trained_len
     sampler = MixtureSampler([str(subset_dir)], seq_len=seq_len, batch_size=batch, seed=cfg.seed,
                              text_tokenizer=tokenizer, train=True)  # fmt: skip
     if tokenizer is None and sampler.text_tokenizer is not None:

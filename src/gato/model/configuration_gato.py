@@ -83,6 +83,11 @@ class GatoConfig:
     vocabulary and loss stay the paper's; a lookup row alone knows nothing of its bin's magnitude, so the model
     cannot interpolate between bins it has rarely seen (``docs/design.md``, measured). False: the paper's
     lookup only, and the configs saved before the field existed."""
+    value_octaves: int = 0
+    """With ``value_embedding``: besides ``c``, the value term takes ``sin(2^j pi c)`` and ``cos(2^j pi c)`` for
+    ``j < value_octaves``, each with its own direction per local position. The mu-law code ``c`` is a log-warped
+    value; a linear function of it cannot place a decision boundary finely away from 0, Fourier features can
+    (``docs/design.md``, measured). 0: the linear term alone, and the configs saved before the field existed."""
     value_output: bool = False
     """Add ``c u + c^2 v`` (``c`` the bin's centre value, ``u, v`` learned) to each continuous bin's output row
     (the tied lookup row), so the logits over an action's 1024 bins hold a parabola in the value whose peak the
@@ -98,6 +103,14 @@ class GatoConfig:
     term (``value_embedding``) and the positions: a lookup row of a bin rarely or never seen in training is
     near its random initialisation, so a closed-loop state between the stored ones adds noise that a smooth
     function of the value does not (``docs/design.md``, measured). Needs ``value_embedding``."""
+    timestep_summary: bool = False
+    """Add to each separator token's embedding the sum, over the observation tokens of its timestep, of
+    ``c * U[obs_pos]`` for a continuous token (``c`` its bin's centre value, ``U`` a learned direction per local
+    position) and of a learned row per (local position, value) for a discrete one: the token that predicts the
+    action then holds a linear map of the whole observation vector (a one-hot grid for discrete values), as an
+    MLP's first layer does, instead of having to gather it by attention. Ids and the loss stay the paper's. A
+    chunk of a KV-cached forward must not split a timestep's observation from its separator (the policies
+    append both in one forward). False: the paper's embedding, and the configs saved before the field existed."""
     continuous_label_sigma: float = 0.0
     """Loss on continuous *action* targets: 0 is the paper's one-hot cross-entropy (§2.3, eq. 2); > 0 replaces
     the one-hot target by a Gaussian over the 1024 continuous bins with this standard deviation in bins
@@ -121,6 +134,8 @@ class GatoConfig:
             value = getattr(self, key)
             if not 0.0 <= value < 1.0:
                 raise ValueError(f"GatoConfig.{key} must be in [0, 1), got {value!r}")
+        if not isinstance(self.value_octaves, int) or not 0 <= self.value_octaves <= 16:
+            raise ValueError(f"GatoConfig.value_octaves must be an int in [0, 16], got {self.value_octaves!r}")
         if not self.observation_lookup and not self.value_embedding:
             raise ValueError("GatoConfig.observation_lookup=False needs value_embedding=True (nothing else carries "
                              "a continuous observation's value)")  # fmt: skip
@@ -166,12 +181,13 @@ class GatoConfig:
         return cls.from_dict(json.loads(p.read_text()))
 
 
-_CPU = dict(value_embedding=True, observation_lookup=False)
+_CPU = dict(value_embedding=True, observation_lookup=False, timestep_summary=True)
 PRESETS: dict[str, GatoConfig] = {
     "debug": GatoConfig(name="debug", n_layer=2, n_head=2, d_model=32, d_ff=64, head_dim=16, patch_channels=32),
     # the CPU presets add the value embedding (CartPole alone, 3 minutes: 12.1 normalized without, 99.6 with)
     # and embed continuous observations by it alone (LunarLander -34.8 -> -1.1, DM Control cartpole-balance
-    # 14.2 -> 41.2; docs/design.md); debug stays the paper's reading for its golden losses
+    # 14.2 -> 41.2) and give each separator a summary of its timestep's observation (LunarLander 4.6 -> 52.0,
+    # BabyAI GoToRedBall 51.2 -> 76.4; docs/design.md); debug stays the paper's reading for its golden losses
     "tiny": GatoConfig(name="tiny", n_layer=4, n_head=4, d_model=128, d_ff=512, head_dim=32, patch_channels=32, **_CPU),
     "small": GatoConfig(
         name="small", n_layer=6, n_head=5, d_model=320, d_ff=1280, head_dim=64, patch_channels=64, **_CPU

@@ -45,9 +45,7 @@ class KVCache:
         self.length = 0
         self._start = 0  # length before the chunk being written
         self._padded = False  # some held key is invalid: attention needs an explicit mask
-        # RoPE: a chunk token's position is its row's count of held valid tokens before it, plus ``_shift``
-        # (tokens dropped by drop_oldest, whose kept keys keep their rotations)
-        self._shift = torch.zeros(batch_size, dtype=torch.long, device=device)
+        # RoPE: a chunk token's position is its row's count of held valid tokens before it
         self.positions = torch.zeros(batch_size, 0, dtype=torch.long, device=device)
 
     @property
@@ -71,10 +69,10 @@ class KVCache:
         if self.length + t > self.max_len:
             raise ValueError(
                 f"KVCache holds {self.length} of {self.max_len} tokens; appending {t} overflows "
-                "(truncate(), drop_oldest() or reset() first)"
+                "(truncate() or reset() first)"
             )
         start, end = self.length, self.length + t
-        base = self.key_valid[:, :start].sum(1) + self._shift  # (B,)
+        base = self.key_valid[:, :start].sum(1)  # (B,)
         steps = torch.ones(self.batch_size, t, dtype=torch.long, device=self.k.device) if valid is None else valid
         self.positions = base[:, None] + steps.long().cumsum(1) - 1  # (B, t); padding slots: never attended
         if valid is None:
@@ -110,7 +108,6 @@ class KVCache:
         self.length = self._start = 0
         self.key_valid.fill_(True)
         self._padded = False
-        self._shift.zero_()
 
     def truncate(self, length: int) -> None:
         """Keep the first ``length`` tokens (e.g. roll back speculative tokens). Exact."""
@@ -120,26 +117,10 @@ class KVCache:
         self.key_valid[:, length:] = True
         self._padded = bool((~self.key_valid[:, :length]).any())
 
-    def drop_oldest(self, n: int) -> None:
-        """Discard the oldest ``n`` tokens, keeping the others' keys/values as computed.
-
-        Not exact: the kept keys/values were computed while the dropped tokens were visible (like
-        Transformer-XL memory, which the paper used at deployment, §2.4). Recompute the window for exactness.
-        """
-        if not 0 <= n <= self.length:
-            raise ValueError(f"KVCache.drop_oldest({n}) outside [0, {self.length}]")
-        keep = self.length - n
-        self._shift += self.key_valid[:, :n].sum(1)
-        self.k[:, :, :, :keep] = self.k[:, :, :, n : self.length].clone()
-        self.v[:, :, :, :keep] = self.v[:, :, :, n : self.length].clone()
-        self.key_valid[:, :keep] = self.key_valid[:, n : self.length].clone()
-        self.truncate(keep)
-
     def reset_rows(self, rows: torch.Tensor) -> None:
         """Hide all held tokens of the rows in ``rows`` (bool (B,) or indices) from later tokens, so those
         rows start afresh (e.g. a new episode in batched evaluation) while the others keep their context."""
         self.key_valid[rows, : self.length] = False
-        self._shift[rows] = 0
         self._padded = self._padded or self.length > 0
 
     def rows_keys(self, r: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -163,7 +144,6 @@ class KVCache:
         self.v[:, r, :, start : self.length] = v.to(self.v.dtype)
         self.key_valid[r, :start] = False
         self.key_valid[r, start : self.length] = True
-        self._shift[r] = 0
         self._padded = self._padded or start > 0 or (grew and self.batch_size > 1)
 
     def compact(self) -> None:

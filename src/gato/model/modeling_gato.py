@@ -15,114 +15,20 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from gato.model.configuration_gato import GatoConfig
+from gato.model.configuration_gato import CONFIG_FILE, GatoConfig
+from gato.model.embedding import (  # noqa: F401 (re-exported: the model's public helpers)
+    SUMMARY_VALUES,
+    GatoEmbedding,
+    PatchEmbedding,
+    continuous_value,
+    is_continuous,
+    timestep_sums,
+    value_features,
+)
 from gato.model.kv_cache import KVCache
-from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET, KIND_NAMES, PATCH_CHANNELS, PATCH_SIZE
+from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET
 
 WEIGHTS_FILE = "model.safetensors"
-_EMBED_KEYS = ("tokens", "obs_pos", "is_image", "patches", "patch_row", "patch_col")
-
-
-def _groups(channels: int) -> int:
-    """GroupNorm groups: 32 as in appendix C.2, reduced to a divisor of ``channels`` when needed."""
-    return math.gcd(32, channels)
-
-
-class PatchEmbedding(nn.Module):
-    """Image patch (3, 16, 16) -> D with one pre-activation ResNet v2 block (appendix C.2, figure 16).
-
-    stem conv (kernel = stride = ``patch_stem``) -> [GroupNorm -> GELU -> conv3x3 -> GroupNorm -> GELU ->
-    conv3x3] + identity -> GroupNorm -> GELU -> flatten -> linear to D. GroupNorm (32 groups) and GELU replace
-    the original block's BatchNorm and ReLU, as in the paper.
-    """
-
-    def __init__(self, config: GatoConfig):
-        super().__init__()
-        c, g = config.patch_channels, _groups(config.patch_channels)
-        grid = PATCH_SIZE // config.patch_stem
-        self.stem = nn.Conv2d(PATCH_CHANNELS, c, kernel_size=config.patch_stem, stride=config.patch_stem)
-        self.norm1, self.conv1 = nn.GroupNorm(g, c), nn.Conv2d(c, c, 3, padding=1)
-        self.norm2, self.conv2 = nn.GroupNorm(g, c), nn.Conv2d(c, c, 3, padding=1)
-        self.norm_out = nn.GroupNorm(g, c)
-        self.proj = nn.Linear(c * grid * grid, config.d_model)
-
-    def forward(self, patches: torch.Tensor) -> torch.Tensor:
-        x = self.stem(patches)  # (P, C, g, g)
-        h = self.conv1(F.gelu(self.norm1(x)))
-        h = self.conv2(F.gelu(self.norm2(h)))
-        x = F.gelu(self.norm_out(x + h))  # (P, C, g, g)
-        return self.proj(x.flatten(1))  # (P, D)
-
-
-class GatoEmbedding(nn.Module):
-    """Token embedding f(.; theta_e) of §2.2.
-
-    Text, discrete, continuous and separator ids share one lookup table (tied with the output layer); image
-    patches go through :class:`PatchEmbedding` plus learned row and column encodings (128 each); every token
-    gets the local observation position encoding (512 + 1 shared entry, appendix C.3). There is no global
-    position embedding.
-    """
-
-    def __init__(self, config: GatoConfig):
-        super().__init__()
-        d = config.d_model
-        self.wte = nn.Embedding(config.vocab_size, d)
-        self.obs_pos = nn.Embedding(config.max_obs_positions + 1, d)
-        self.patch_row = nn.Embedding(config.position_bins, d)
-        self.patch_col = nn.Embedding(config.position_bins, d)
-        self.patch = PatchEmbedding(config)
-        self.drop = nn.Dropout(config.dropout)
-        self.zero_action_inputs = config.zero_action_inputs
-        self.observation_lookup = config.observation_lookup
-        # beyond the paper, each off by default (docs/design.md): a continuous token's value direction per
-        # local position, and a modality row per token kind
-        self.value_dir = nn.Embedding(config.max_obs_positions + 1, d) if config.value_embedding else None
-        self.kind_emb = nn.Embedding(len(KIND_NAMES), d) if config.kind_embedding else None
-
-    def forward(self, batch: dict) -> torch.Tensor:
-        missing = [k for k in _EMBED_KEYS if k not in batch]
-        if missing:
-            raise ValueError(f"batch is missing keys {missing}; it has {sorted(batch)}")
-        is_image = batch["is_image"]  # (B, T) bool
-        patches = batch["patches"]  # (P, 3, 16, 16)
-        n_img = int(is_image.sum())
-        if patches.shape[0] != n_img:
-            raise ValueError(f"batch['patches'] holds {patches.shape[0]} patches but is_image marks {n_img} tokens")
-        x = self.wte(batch["tokens"])  # (B, T, D)
-        if not self.observation_lookup:  # continuous observations: the value term only (config docstring)
-            if "is_action" not in batch:
-                raise ValueError("observation_lookup=False needs batch['is_action']")
-            obs = is_continuous(batch["tokens"]) & ~batch["is_action"]
-            x = x.masked_fill(obs.unsqueeze(-1), 0.0)
-        # The patch path always runs (also for P = 0) so every parameter is in the graph (DDP needs that).
-        img = self.patch(patches.to(x.dtype))  # (P, D)
-        img = img + self.patch_row(batch["patch_row"][is_image]) + self.patch_col(batch["patch_col"][is_image])
-        x = x.masked_scatter(is_image.unsqueeze(-1), img.to(x.dtype))  # row-major (b, t) order
-        x = x + self.obs_pos(batch["obs_pos"])
-        if self.value_dir is not None:
-            x = x + continuous_value(batch["tokens"]).unsqueeze(-1).to(x.dtype) * self.value_dir(batch["obs_pos"])
-        if self.kind_emb is not None:
-            if "kind" not in batch:
-                raise ValueError("kind_embedding needs batch['kind']")
-            x = x + self.kind_emb(batch["kind"])
-        if self.zero_action_inputs:
-            if "is_action" not in batch:
-                raise ValueError("zero_action_inputs needs batch['is_action']")
-            x = x.masked_fill(batch["is_action"].unsqueeze(-1), 0.0)  # appendix G
-        return self.drop(x)  # (B, T, D)
-
-
-def is_continuous(tokens: torch.Tensor) -> torch.Tensor:
-    """Whether each id is a continuous value's bin, ``[CONTINUOUS_OFFSET, CONTINUOUS_OFFSET + CONTINUOUS_BINS)``."""
-    return (tokens >= CONTINUOUS_OFFSET) & (tokens < CONTINUOUS_OFFSET + CONTINUOUS_BINS)
-
-
-def continuous_value(tokens: torch.Tensor) -> torch.Tensor:
-    """Bin centre in [-1, 1] of each continuous token (appendix B's uniform bins), 0 for every other id."""
-    b = tokens - CONTINUOUS_OFFSET
-    is_cont = is_continuous(tokens)
-    centre = -1.0 + (b.clamp(0, CONTINUOUS_BINS - 1).float() + 0.5) * (2.0 / CONTINUOUS_BINS)
-    return torch.where(is_cont, centre, torch.zeros_like(centre))  # (B, T) float32
 
 
 class CausalSelfAttention(nn.Module):
@@ -383,18 +289,22 @@ class GatoModel(nn.Module):
 
     @classmethod
     def from_pretrained(cls, directory: str | Path, *, map_location: str = "cpu", **config_overrides) -> GatoModel:
-        """Load a model saved by :meth:`save_pretrained` (or a training checkpoint directory).
-
-        ``config_overrides`` replace non-architectural fields such as ``dropout`` or ``stochastic_depth``.
-        """
+        """Load a model saved by :meth:`save_pretrained` (or a training checkpoint directory); ``config_overrides``
+        replace non-architectural fields such as ``dropout``. An unreadable file raises a one-line ``ValueError``
+        that names it, which the console prints as it is."""
+        from safetensors import SafetensorError
         from safetensors.torch import load_file
 
         d = Path(directory)
         if not (d / WEIGHTS_FILE).is_file():
             raise FileNotFoundError(f"no {WEIGHTS_FILE} in {d}")
-        config = GatoConfig.load(d)
-        if config_overrides:
-            config = config.replace(**config_overrides)
-        model = cls(config)
-        model.load_state_dict(load_file(str(d / WEIGHTS_FILE), device=map_location))
+        try:
+            config = GatoConfig.load(d)
+        except (TypeError, ValueError) as e:  # not JSON (a json.JSONDecodeError is a ValueError), unknown keys
+            raise ValueError(f"{d / CONFIG_FILE}: not a readable Gato config: {e}") from e
+        model = cls(config.replace(**config_overrides) if config_overrides else config)
+        try:
+            model.load_state_dict(load_file(str(d / WEIGHTS_FILE), device=map_location))
+        except SafetensorError as e:  # truncated, or not a safetensors file at all
+            raise ValueError(f"{d / WEIGHTS_FILE}: not a readable safetensors file: {e}") from e
         return model.to(map_location)

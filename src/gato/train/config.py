@@ -55,6 +55,11 @@ class TrainConfig:
     out: str = _f(MISSING, "run directory: checkpoints, metrics.jsonl and TensorBoard logs", required=True)
     preset: str | None = _f(None, f"model preset: {', '.join(PRESETS)} (taken from the checkpoint with --init-from)")
     data: tuple[str, ...] = _f((), "dataset directories for gato.data.sampler.MixtureSampler", nargs="+")
+    tasks_module: tuple[str, ...] = _f(
+        (), "modules imported first: yours that register tasks (gato.register_task) or data formats, as "
+        "gato collect/eval --tasks-module (MODULE, MODULE:FUNCTION or a .py file; docs/byo_env.md)",
+        nargs="+", metavar="MODULE",
+    )  # fmt: skip
     domain_weights: tuple[str, ...] = _f(
         (), "mixture weights as DOMAIN=W, e.g. babyai=3 metaworld=3 (unlisted domains weigh 1; default uniform)",
         nargs="+", metavar="DOMAIN=W",
@@ -106,6 +111,14 @@ class TrainConfig:
         None, "continuous observation tokens' embeddings include their bin's lookup row; --no-observation-lookup "
         "keeps only the value term (config.observation_lookup) (default: preset, or the checkpoint's)",
         negatable=True,
+    )  # fmt: skip
+    value_octaves: int | None = _f(
+        None, "Fourier octaves of the value term (config.value_octaves; 0: linear in the mu-law code) "
+        "(default: preset, or the checkpoint's)",
+    )  # fmt: skip
+    timestep_summary: bool | None = _f(
+        None, "add to each separator's embedding a linear map of its timestep's continuous observation values "
+        "(config.timestep_summary) (default: preset, or the checkpoint's)", negatable=True,
     )  # fmt: skip
     label_sigma: float | None = _f(
         None, "continuous action targets: Gaussian over bins with this std in bins, 0 = one-hot "
@@ -211,6 +224,7 @@ class TrainConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["data"], d["domain_weights"] = list(d["data"]), list(d["domain_weights"])
+        d["tasks_module"] = list(d["tasks_module"])
         return d
 
 
@@ -245,5 +259,6 @@ def add_arguments(parser: argparse.ArgumentParser, cls=TrainConfig) -> None:
 def from_args(args: argparse.Namespace, cls=TrainConfig) -> TrainConfig:
     values = {f.name: getattr(args, f.name) for f in fields(cls)}
     values["data"] = tuple(values["data"] or ())
+    values["tasks_module"] = tuple(values["tasks_module"] or ())
     values["domain_weights"] = tuple(values["domain_weights"] or ())
     return cls(**values)

@@ -73,7 +73,8 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         changes["stochastic_depth"] = 0.0  # appendix E: dropout only
     for flag, key in (("zero_action_inputs", "zero_action_inputs"), ("value_embedding", "value_embedding"),
                       ("value_output", "value_output"), ("kind_embedding", "kind_embedding"),
-                      ("observation_lookup", "observation_lookup"),
+                      ("observation_lookup", "observation_lookup"), ("timestep_summary", "timestep_summary"),
+                      ("value_octaves", "value_octaves"),
                       ("label_sigma", "continuous_label_sigma")):  # fmt: skip
         if getattr(cfg, flag) is not None:  # None keeps the preset's (or the checkpoint's) value
             changes[key] = getattr(cfg, flag)

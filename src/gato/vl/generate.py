@@ -23,13 +23,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gato.evaluate.context import left_padded_batch
 from gato.evaluate.sampling import sample_restricted
-from gato.tokenizers.constants import KIND_TEXT, PATCH_CHANNELS, PATCH_SIZE, SHARED_POSITION, TEXT_VOCAB
+from gato.inference.batch import left_padded_batch, token_batch
+from gato.inference.checkpoint import DEFAULT_MAX_CONTEXT, load_pretrained
+from gato.tokenizers.constants import KIND_TEXT, TEXT_VOCAB
 from gato.tokenizers.sequence import TokenSequence, collate
-
-DEFAULT_MAX_CONTEXT = 1024
-"""Context length when a checkpoint records no training ``seq_len`` (the paper's 1024, §2.4)."""
+from gato.tokenizers.text import MODEL_FILE
 
 
 @dataclass
@@ -47,26 +46,18 @@ class Generator:
 
 
 def load_generator(checkpoint, *, tokenizer=None, device: str = "cpu", max_context: int | None = None) -> Generator:
-    """Load a checkpoint directory (``model.safetensors``) or a training run directory (its latest checkpoint).
+    """Load a checkpoint directory (``model.safetensors``) or a training run directory (its latest checkpoint)
+    with :func:`gato.inference.checkpoint.load_pretrained`.
 
     The tokenizer is ``tokenizer`` (a :class:`~gato.tokenizers.text.TextTokenizer`, a ``tokenizer.model`` path
     or a directory holding one), else the checkpoint's own ``tokenizer.model``; ``max_context`` defaults to
     the training ``seq_len`` recorded in ``trainer_state.json``."""
-    from gato.evaluate.suite import default_max_context, resolve_checkpoint
-    from gato.model.modeling_gato import GatoModel
-    from gato.tokenizers.text import MODEL_FILE, TextTokenizer
-
-    ckpt = resolve_checkpoint(str(checkpoint))
-    if tokenizer is None:
-        if not (ckpt / MODEL_FILE).is_file():
-            raise FileNotFoundError(
-                f"{ckpt} has no {MODEL_FILE}: pass a tokenizer (the model was trained without text)"
-            )
-        tokenizer = TextTokenizer.load(ckpt)
-    elif isinstance(tokenizer, str | Path):
-        tokenizer = TextTokenizer.load(tokenizer)
-    model = GatoModel.from_pretrained(ckpt, map_location=device).eval()
-    return Generator(model, tokenizer, int(max_context or default_max_context(ckpt)), ckpt)
+    pre = load_pretrained(checkpoint, tokenizer=tokenizer, device=device)
+    if pre.tokenizer is None:
+        raise FileNotFoundError(
+            f"{pre.path} has no {MODEL_FILE}: pass a tokenizer (the model was trained without text)"
+        )
+    return Generator(pre.model, pre.tokenizer, int(max_context or pre.seq_len), pre.path)
 
 
 def as_generator(checkpoint_or_model, *, tokenizer=None, device: str = "cpu") -> Generator:
@@ -89,18 +80,8 @@ def text_sequence(ids) -> TokenSequence:
 def _step_batch(tokens: torch.Tensor) -> dict:
     """Batch of one generated text token per row, for a cached forward."""
     b = tokens.shape[0]
-    z = torch.zeros(b, 1, dtype=torch.long, device=tokens.device)
-    return {
-        "tokens": tokens.reshape(b, 1).long(),
-        "kind": torch.full((b, 1), KIND_TEXT, dtype=torch.long, device=tokens.device),
-        "is_action": torch.zeros(b, 1, dtype=torch.bool, device=tokens.device),
-        "obs_pos": torch.full((b, 1), SHARED_POSITION, dtype=torch.long, device=tokens.device),
-        "is_image": torch.zeros(b, 1, dtype=torch.bool, device=tokens.device),
-        "patches": torch.zeros(0, PATCH_CHANNELS, PATCH_SIZE, PATCH_SIZE, device=tokens.device),
-        "patch_row": z,
-        "patch_col": z,
-        "valid": torch.ones(b, 1, dtype=torch.bool, device=tokens.device),
-    }
+    kinds = torch.full((b,), KIND_TEXT, dtype=torch.long, device=tokens.device)
+    return token_batch(tokens, torch.ones(b, dtype=torch.bool, device=tokens.device), kinds, is_action=False)
 
 
 def _to(batch: dict, device: torch.device) -> dict:
