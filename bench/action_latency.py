@@ -37,8 +37,12 @@ def stats(xs: list[float]) -> dict:
     if not xs:
         return {"n": 0}
     a = np.asarray(xs) * 1e3
-    return {"n": len(xs), "median_ms": round(float(np.median(a)), 3), "p99_ms": round(float(np.quantile(a, 0.99)), 3),
-            "mean_ms": round(float(a.mean()), 3)}  # fmt: skip
+    return {
+        "n": len(xs),
+        "median_ms": round(float(np.median(a)), 3),
+        "p99_ms": round(float(np.quantile(a, 0.99)), 3),
+        "mean_ms": round(float(a.mean()), 3),
+    }
 
 
 def main() -> None:
@@ -51,9 +55,13 @@ def main() -> None:
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", choices=["auto", "fp32", "bf16"], default="auto",
-                   help="auto (gato eval's default): bf16 where the device runs it natively, else fp32; "
-                        "bf16: autocast with bf16 KV caches")  # fmt: skip
+    p.add_argument(
+        "--precision",
+        choices=["auto", "fp32", "bf16"],
+        default="auto",
+        help="auto (gato eval's default): bf16 where the device runs it natively, else fp32; "
+        "bf16: autocast with bf16 KV caches",
+    )
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
     if args.device.startswith("cuda"):
@@ -82,13 +90,17 @@ def main() -> None:
     obs_space = gym.spaces.Box(-np.inf, np.inf, (39,), np.float32)
     spec = TimestepSpec(obs_space, gym.spaces.Box(-1.0, 1.0, (4,), np.float32))
     rng = np.random.default_rng(args.seed)
-    demo = spec.tokenize_episode(rng.normal(size=(40, 39)).astype(np.float32),
-                                 rng.uniform(-1, 1, (40, 4)).astype(np.float32))  # fmt: skip
+    demo = spec.tokenize_episode(
+        rng.normal(size=(40, 39)).astype(np.float32), rng.uniform(-1, 1, (40, 4)).astype(np.float32)
+    )
     prompt = make_prompt(demo, args.max_context // 2)
     sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
     full_from = args.max_context - 3 * STEP_TOKENS
-    modes = {"full_recompute": (RecomputePolicy, {}), "kv_cache": (GatoPolicy, {}),
-             "parallel": (GatoPolicy, dict(parallel_actions=True))}  # fmt: skip
+    modes = {
+        "full_recompute": (RecomputePolicy, {}),
+        "kv_cache": (GatoPolicy, {}),
+        "parallel": (GatoPolicy, dict(parallel_actions=True)),
+    }
     results = {}
     for name, (cls, kw) in modes.items():
         policy = cls(model, spec, prompt=prompt, max_context=args.max_context, precision=args.precision, **kw)
@@ -111,13 +123,21 @@ def main() -> None:
                 prefill.append(dt)
             elif before + STEP_TOKENS >= full_from:
                 full.append(dt)
-        results[name] = {"full_context": stats(full), "all": stats(every), "prefill": stats(prefill),
-                         "forwards": policy.stats["forwards"], "tokens": policy.stats["tokens"]}  # fmt: skip
+        results[name] = {
+            "full_context": stats(full),
+            "all": stats(every),
+            "prefill": stats(prefill),
+            "forwards": policy.stats["forwards"],
+            "tokens": policy.stats["tokens"],
+        }
         r = results[name]
-        print(f"{name:15s} full context: median {r['full_context'].get('median_ms', float('nan')):8.2f} ms  "
-              f"p99 {r['full_context'].get('p99_ms', float('nan')):8.2f} ms (n={r['full_context']['n']})   "
-              f"all steps: median {r['all']['median_ms']:8.2f} ms  p99 {r['all']['p99_ms']:8.2f} ms  "
-              f"({r['prefill']['n']} re-prefills)", flush=True)  # fmt: skip
+        print(
+            f"{name:15s} full context: median {r['full_context'].get('median_ms', float('nan')):8.2f} ms  "
+            f"p99 {r['full_context'].get('p99_ms', float('nan')):8.2f} ms (n={r['full_context']['n']})   "
+            f"all steps: median {r['all']['median_ms']:8.2f} ms  p99 {r['all']['p99_ms']:8.2f} ms  "
+            f"({r['prefill']['n']} re-prefills)",
+            flush=True,
+        )
     base = results["full_recompute"]["full_context"].get("median_ms")
     for name in ("kv_cache", "parallel"):
         m = results[name]["full_context"].get("median_ms")

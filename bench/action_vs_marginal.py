@@ -59,9 +59,14 @@ def task_figures(model: GatoModel, task_dir, tokenizer, *, batches: int, batch_s
     """Action loss, marginal entropy and accuracies of ``model`` on windows of one task (see module doc);
     None for a task without action targets (text, captions)."""
     sampler = MixtureSampler(
-        [str(task_dir)], seq_len=seq_len, batch_size=batch_size, seed=1234, text_tokenizer=tokenizer,
-        train=False, prompt_prob=0.0,
-    )  # fmt: skip
+        [str(task_dir)],
+        seq_len=seq_len,
+        batch_size=batch_size,
+        seed=1234,
+        text_tokenizer=tokenizer,
+        train=False,
+        prompt_prob=0.0,
+    )
     losses, hits, targets, copies = [], [], [], []
     for _ in range(batches):
         batch = sampler.next_batch()

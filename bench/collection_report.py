@@ -27,8 +27,10 @@ def main(paths: list[str]) -> dict:
         if card.get("format", "episodes") == "episodes" and card.get("episodes"):
             rows[card["domain"]].append(card)
     out = {}
-    print("| domain | tasks | episodes | failed | steps | expert success | expert return (mean over tasks) | "
-          "random return | episodes/s |\n|---|---|---|---|---|---|---|---|---|")  # fmt: skip
+    print(
+        "| domain | tasks | episodes | failed | steps | expert success | expert return (mean over tasks) | "
+        "random return | episodes/s |\n|---|---|---|---|---|---|---|---|---|"
+    )
     for dom, cards in sorted(rows.items()):
         # expert success over all attempted episodes: failed ones (timeouts, expert errors) count as failures
         succ = [
@@ -52,8 +54,10 @@ def main(paths: list[str]) -> dict:
         out[dom] = fig
         s = "–" if fig["expert_success"] is None else f"{100 * fig['expert_success']:.1f}%"
         speed = "–" if fig["episodes_per_s"] is None else f"{fig['episodes_per_s']:.1f}"
-        print(f"| {dom} | {fig['tasks']} | {eps} | {failed} | {fig['steps']} | {s} | {fig['expert_return']:.2f} | "
-              f"{fig['random_return']:.2f} | {speed} |")  # fmt: skip
+        print(
+            f"| {dom} | {fig['tasks']} | {eps} | {failed} | {fig['steps']} | {s} | {fig['expert_return']:.2f} | "
+            f"{fig['random_return']:.2f} | {speed} |"
+        )
     result = {"domains": out, "machine": machine_info(torch=False, python=True)}
     print(json.dumps(result))
     return result

@@ -113,19 +113,35 @@ def main() -> None:
         for k in args.batches:
             with ProcessEnvPool(k) as pool:
                 t0 = time.perf_counter()
-                res = evaluate_policy(model, tasks, episodes=args.episodes, batch_size=k, max_context=args.max_context,
-                                      pool=pool, precision=prec)  # fmt: skip
+                res = evaluate_policy(
+                    model,
+                    tasks,
+                    episodes=args.episodes,
+                    batch_size=k,
+                    max_context=args.max_context,
+                    pool=pool,
+                    precision=prec,
+                )
                 wall = time.perf_counter() - t0
             summary = {t: [(r.status, r.episode_return, r.length) for r in v] for t, v in res.items()}
             reference.setdefault(prec, summary)
             n_eps = sum(len(v) for v in res.values())
             steps = sum(r.length for v in res.values() for r in v)
-            runs[f"{prec}/{k}"] = {"precision": prec, "batch": k, "episodes": n_eps, "env_steps": steps,
-                                   "wall_s": round(wall, 3), "episodes_per_s": round(n_eps / wall, 3),
-                                   "env_steps_per_s": round(steps / wall, 1),
-                                   "same_results_as_first": summary == reference[prec]}  # fmt: skip
-            print(f"{prec} batch {k:3d}: {n_eps} episodes ({steps} env steps) in {wall:6.2f} s = "
-                  f"{n_eps / wall:7.2f} episodes/s, {steps / wall:8.1f} env steps/s", flush=True)  # fmt: skip
+            runs[f"{prec}/{k}"] = {
+                "precision": prec,
+                "batch": k,
+                "episodes": n_eps,
+                "env_steps": steps,
+                "wall_s": round(wall, 3),
+                "episodes_per_s": round(n_eps / wall, 3),
+                "env_steps_per_s": round(steps / wall, 1),
+                "same_results_as_first": summary == reference[prec],
+            }
+            print(
+                f"{prec} batch {k:3d}: {n_eps} episodes ({steps} env steps) in {wall:6.2f} s = "
+                f"{n_eps / wall:7.2f} episodes/s, {steps / wall:8.1f} env steps/s",
+                flush=True,
+            )
     first = runs[f"{args.precisions[0]}/{args.batches[0]}"]
     for r in runs.values():  # env steps/s: episodes differ in length between precisions
         r[f"speedup_vs_{args.precisions[0]}_batch_{args.batches[0]}"] = round(

@@ -146,8 +146,9 @@ def train_arm(
     return out
 
 
-def evaluate_arm(run: Path, data: Path, task_id: str, out: Path, episodes: int, seed: int, max_steps, precision,
-                 decode: str = "mode"):  # fmt: skip
+def evaluate_arm(
+    run: Path, data: Path, task_id: str, out: Path, episodes: int, seed: int, max_steps, precision, decode: str = "mode"
+):
     from gato.evaluate.suite import SuiteConfig, run_suite
 
     info_path = out / "eval_info.json"

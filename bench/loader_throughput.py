@@ -146,12 +146,18 @@ def main() -> None:
         sampler = MixtureSampler(data, seq_len=args.seq_len, batch_size=args.batch_size, seed=0, pack=args.pack)
         init_s = time.perf_counter() - t0
         other = MixtureSampler(
-            data, seq_len=args.seq_len, batch_size=args.batch_size, seed=0, pack=not args.pack,
+            data,
+            seq_len=args.seq_len,
+            batch_size=args.batch_size,
+            seed=0,
+            pack=not args.pack,
             text_tokenizer=sampler.text_tokenizer,
-        )  # fmt: skip
+        )
         by_pack = {args.pack: sampler, not args.pack: other}  # batch(i) does not move the timed sampler's cursor
-        padding = {name: padding_by_domain(by_pack[pack], args.batches) for name, pack in
-                   (("unpacked", False), ("packed", True))}  # fmt: skip
+        padding = {
+            name: padding_by_domain(by_pack[pack], args.batches)
+            for name, pack in (("unpacked", False), ("packed", True))
+        }
         stats = sampler.stats()
         sampler.next_batch()  # warm-up
         valid, t0 = 0, time.perf_counter()

@@ -93,8 +93,15 @@ def train_and_play(x, y, discrete: bool, kind: str, iters: int, task, episodes: 
                 break
         env.close()
         returns.append(total)
-    return {"features": kind, "iters": iters, "samples": iters * 256, "final_loss": round(loss.item(), 4),
-            "train_s": round(train_s, 1), "mean_return": float(np.mean(returns)), "returns": returns}  # fmt: skip
+    return {
+        "features": kind,
+        "iters": iters,
+        "samples": iters * 256,
+        "final_loss": round(loss.item(), 4),
+        "train_s": round(train_s, 1),
+        "mean_return": float(np.mean(returns)),
+        "returns": returns,
+    }
 
 
 def main() -> dict:
@@ -128,11 +135,22 @@ def main() -> dict:
             ref = (card["random_return"], card["expert_return"])
             row["normalized"] = float(normalized_score(row["mean_return"], *ref))
             rows.append(row)
-            print(f"{card['task']:32s} {kind:4s} {iters:6d} iters ({row['samples']:,} pairs, {row['train_s']:.0f} s): "
-                  f"return {row['mean_return']:9.1f}  normalized {row['normalized']:6.1f}", flush=True)  # fmt: skip
-    out = {"bench": "mlp_floor", "task": card["task"], "pairs": int(len(x)), "episodes": args.episodes,
-           "seed": args.seed, "random_return": card["random_return"], "expert_return": card["expert_return"],
-           "rows": rows, "machine": machine_info()}  # fmt: skip
+            print(
+                f"{card['task']:32s} {kind:4s} {iters:6d} iters ({row['samples']:,} pairs, {row['train_s']:.0f} s): "
+                f"return {row['mean_return']:9.1f}  normalized {row['normalized']:6.1f}",
+                flush=True,
+            )
+    out = {
+        "bench": "mlp_floor",
+        "task": card["task"],
+        "pairs": int(len(x)),
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "random_return": card["random_return"],
+        "expert_return": card["expert_return"],
+        "rows": rows,
+        "machine": machine_info(),
+    }
     print(json.dumps(out))
     return out
 

@@ -239,8 +239,9 @@ class Tally:
         return out
 
 
-def on_policy_episodes(task, policy, make_labeller, *, episodes: int, seed: int, max_steps: int,
-                       policy_task: str = "task", bar=None) -> dict:  # fmt: skip
+def on_policy_episodes(
+    task, policy, make_labeller, *, episodes: int, seed: int, max_steps: int, policy_task: str = "task", bar=None
+) -> dict:
     """Run ``episodes`` episodes of ``task`` in lockstep, ``policy`` acting (BatchedPolicy's ``reset(rows, task,
     seeds)`` / ``step({row: obs})`` / ``release(rows)``, one row per episode), a fresh labeller per episode
     labelling every visited state. Episode ``i``: env reset and policy seeded with ``seed + i`` (as
@@ -291,11 +292,16 @@ def on_policy_episodes(task, policy, make_labeller, *, episodes: int, seed: int,
             env.close()
     out = tally.figures()
     out.update(
-        episodes=episodes, max_steps=cap, returns=returns, lengths=lengths, mean_return=float(np.mean(returns)),
+        episodes=episodes,
+        max_steps=cap,
+        returns=returns,
+        lengths=lengths,
+        mean_return=float(np.mean(returns)),
         success_rate=float(np.mean(success)) if task.success_key is not None else None,
-        label_errors=dict(errors.most_common(5)), unlabelled_steps=out["steps"] - out["labelled_steps"],
+        label_errors=dict(errors.most_common(5)),
+        unlabelled_steps=out["steps"] - out["labelled_steps"],
         expert_restarts=sum(getattr(lab, "restarts", 0) for lab in labellers.values()),
-    )  # fmt: skip
+    )
     return out
 
 
@@ -319,10 +325,11 @@ def reference_returns(task, task_dir, card: dict, cap: int, *, seed: int, episod
     finally:
         env.close()
     return {
-        "random_return": float(np.mean(rand)), "expert_return": expert,
+        "random_return": float(np.mean(rand)),
+        "expert_return": expert,
         "source": f"capped at {cap} steps: {len(demos)} stored demonstrations' first {cap} steps, "
-                  f"{episodes} random rollouts",
-    }  # fmt: skip
+        f"{episodes} random rollouts",
+    }
 
 
 def normalized(mean_return: float, refs: dict) -> float | None:
@@ -384,9 +391,14 @@ def restricted_accuracy(model, task_dir, tokenizer, spec, *, batches: int, batch
 
     lo, hi = (torch.from_numpy(x) for x in spec.action_token_ranges())
     sampler = MixtureSampler(
-        [str(task_dir)], seq_len=seq_len, batch_size=batch_size, seed=1234, text_tokenizer=tokenizer,
-        train=False, prompt_prob=0.0,
-    )  # fmt: skip
+        [str(task_dir)],
+        seq_len=seq_len,
+        batch_size=batch_size,
+        seed=1234,
+        text_tokenizer=tokenizer,
+        train=False,
+        prompt_prob=0.0,
+    )
     hits = []
     for _ in range(batches):
         batch = sampler.next_batch()
@@ -473,25 +485,40 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default="demo/run", help="a checkpoint or run directory (default: make demo's)")
     ap.add_argument("--data", nargs="+", default=["demo/data"], help="task directories, or folders holding them")
-    ap.add_argument("--tasks", nargs="+", default=["*"], help="task id patterns (fnmatch; default: every task in "
-                    "--data whose expert can label states)")  # fmt: skip
+    ap.add_argument(
+        "--tasks",
+        nargs="+",
+        default=["*"],
+        help="task id patterns (fnmatch; default: every task in --data whose expert can label states)",
+    )
     ap.add_argument("--episodes", type=int, default=3, help="on-policy episodes per task (run in lockstep)")
     ap.add_argument("--max-steps", type=int, default=200, help="steps per episode at most")
     ap.add_argument("--seed", type=int, default=_default_seed(), help="episode i: env and policy seed seed+i")
     ap.add_argument("--temperature", type=float, default=0.0, help="0: greedy, as gato eval's default")
     ap.add_argument("--max-context", type=int, default=None, help="default: the checkpoint's training seq_len")
     ap.add_argument("--prompt-tokens", type=int, default=None, help="default: half the context, as gato eval")
-    ap.add_argument("--reference-episodes", type=int, default=5,
-                    help="capped random rollouts for the normalized score when --max-steps caps a task")  # fmt: skip
+    ap.add_argument(
+        "--reference-episodes",
+        type=int,
+        default=5,
+        help="capped random rollouts for the normalized score when --max-steps caps a task",
+    )
     ap.add_argument("--tf-batches", type=int, default=2, help="teacher-forced batches per task")
     ap.add_argument("--tf-batch-size", type=int, default=8)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
-    ap.add_argument("--precision", choices=("auto", "bf16", "fp32"), default=_default_precision(),
-                    help="auto: bf16 where the device runs it natively (gato.utils.precision)")  # fmt: skip
+    ap.add_argument(
+        "--precision",
+        choices=("auto", "bf16", "fp32"),
+        default=_default_precision(),
+        help="auto: bf16 where the device runs it natively (gato.utils.precision)",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bars")
     args = ap.parse_args()
-    for flag, v, ok in (("--episodes", args.episodes, args.episodes >= 1), ("--max-steps", args.max_steps,
-                        args.max_steps >= 1), ("--temperature", args.temperature, args.temperature >= 0)):  # fmt: skip
+    for flag, v, ok in (
+        ("--episodes", args.episodes, args.episodes >= 1),
+        ("--max-steps", args.max_steps, args.max_steps >= 1),
+        ("--temperature", args.temperature, args.temperature >= 0),
+    ):
         if not ok:
             raise SystemExit(f"{flag} {v}: must be {'>= 0' if flag == '--temperature' else '>= 1'}")
 
@@ -510,8 +537,11 @@ def main() -> None:
     ckpt, model, tokenizer = load_for_diagnosis(args.checkpoint, args.data, args.threads)
     max_context = args.max_context or default_max_context(Path(ckpt))
     t0, tasks, skipped = time.perf_counter(), {}, {}
-    print(f"checkpoint {ckpt} | max_context {max_context} | temperature {args.temperature} | "
-          f"{args.episodes} episodes x <= {args.max_steps} steps, seeds {args.seed}+i", flush=True)  # fmt: skip
+    print(
+        f"checkpoint {ckpt} | max_context {max_context} | temperature {args.temperature} | "
+        f"{args.episodes} episodes x <= {args.max_steps} steps, seeds {args.seed}+i",
+        flush=True,
+    )
     for d in find_task_dirs(args.data):
         card = read_card(d)
         tid = card.get("task", d.name)
@@ -533,9 +563,18 @@ def main() -> None:
             print(f"{tid:36s} skipped: {skipped[tid]}", flush=True)
             continue
         t_task = time.perf_counter()
-        cfg = SuiteConfig(checkpoint=str(ckpt), tasks=[tid], episodes=args.episodes, out="", seed=args.seed,
-                          data=str(d.parent), temperature=args.temperature, prompt_tokens=args.prompt_tokens,
-                          max_steps=args.max_steps, precision=precision)  # fmt: skip
+        cfg = SuiteConfig(
+            checkpoint=str(ckpt),
+            tasks=[tid],
+            episodes=args.episodes,
+            out="",
+            seed=args.seed,
+            data=str(d.parent),
+            temperature=args.temperature,
+            prompt_tokens=args.prompt_tokens,
+            max_steps=args.max_steps,
+            precision=precision,
+        )
         try:
             et, meta = prepare_task(cfg, tid, tokenizer, max_context)
         except ValueError as e:  # e.g. the card's spec differs from the env's spaces
@@ -544,15 +583,31 @@ def main() -> None:
             continue
         if meta.get("seed_warning"):
             print(meta["seed_warning"], flush=True)
-        policy = BatchedPolicy(model, {tid: et.context}, batch_size=args.episodes, temperature=args.temperature,
-                               max_context=max_context, seed=args.seed, precision=precision)  # fmt: skip
+        policy = BatchedPolicy(
+            model,
+            {tid: et.context},
+            batch_size=args.episodes,
+            temperature=args.temperature,
+            max_context=max_context,
+            seed=args.seed,
+            precision=precision,
+        )
         cap = min(args.max_steps, task.max_episode_steps)
         with tqdm(total=args.episodes * cap, desc=tid, leave=False, disable=args.no_progress, file=sys.stderr) as bar:
-            fig = on_policy_episodes(task, policy, make_labeller, episodes=args.episodes, seed=args.seed,
-                                     max_steps=args.max_steps, policy_task=tid, bar=bar)  # fmt: skip
+            fig = on_policy_episodes(
+                task,
+                policy,
+                make_labeller,
+                episodes=args.episodes,
+                seed=args.seed,
+                max_steps=args.max_steps,
+                policy_task=tid,
+                bar=bar,
+            )
         refs = reference_returns(task, d, card, cap, seed=args.seed, episodes=args.reference_episodes)
-        fig.update(labeller=how, prompt=meta["prompt"], references=refs,
-                   normalized_score=normalized(fig["mean_return"], refs))  # fmt: skip
+        fig.update(
+            labeller=how, prompt=meta["prompt"], references=refs, normalized_score=normalized(fig["mean_return"], refs)
+        )
         tf = dict(batches=args.tf_batches, batch_size=args.tf_batch_size, seq_len=max_context)
         fig["teacher_forced"] = task_figures(model, d, tokenizer, **tf) or {}
         fig["teacher_forced"]["restricted_accuracy"] = restricted_accuracy(model, d, tokenizer, et.context.spec, **tf)
@@ -565,19 +620,30 @@ def main() -> None:
         print(table_line(tid, fig))
     print(LEGEND)
     for tid, fig in tasks.items():
-        print(f"  {tid}: labels by {fig['labeller']}" + (f"; {fig['unlabelled_steps']} unlabelled steps "
-              f"{fig['label_errors']}" if fig["unlabelled_steps"] else ""))  # fmt: skip
+        print(
+            f"  {tid}: labels by {fig['labeller']}"
+            + (f"; {fig['unlabelled_steps']} unlabelled steps {fig['label_errors']}" if fig["unlabelled_steps"] else "")
+        )
     for tid, why_not in skipped.items():
         print(f"  {tid}: skipped, {why_not}")
     disc = [f["agreement"] for f in tasks.values() if "agreement" in f]
     cont = [f["mean_abs_error"] for f in tasks.values() if "mean_abs_error" in f]
-    mean = {"agreement": float(np.nanmean(disc)) if disc else None,
-            "mean_abs_error": float(np.nanmean(cont)) if cont else None}  # fmt: skip
+    mean = {
+        "agreement": float(np.nanmean(disc)) if disc else None,
+        "mean_abs_error": float(np.nanmean(cont)) if cont else None,
+    }
     settings = {k: getattr(args, k) for k in ("episodes", "max_steps", "seed", "temperature", "threads")}
     settings.update(precision=precision, precision_reason=why, max_context=max_context, data=args.data)
     settings["tasks"] = args.tasks
-    result = {"checkpoint": str(ckpt), "settings": settings, "tasks": tasks, "skipped": skipped, "mean": mean,
-              "seconds": time.perf_counter() - t0, "machine": machine_info(device="cpu")}  # fmt: skip
+    result = {
+        "checkpoint": str(ckpt),
+        "settings": settings,
+        "tasks": tasks,
+        "skipped": skipped,
+        "mean": mean,
+        "seconds": time.perf_counter() - t0,
+        "machine": machine_info(device="cpu"),
+    }
     print(json.dumps(finite_json(result)))
 
 

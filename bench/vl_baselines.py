@@ -48,8 +48,22 @@ def build_default_data(root: Path) -> Path:
     from gato.vl.build import main as build
 
     if not (root / "tokenizer" / "tokenizer.model").is_file():
-        build(["--out", str(root), "--parts", "text,scenes,tokenizer", "--text-sources", "python-docs",
-               "--n-train", "2000", "--n-heldout", "200", "--vocab-size", "2000"])  # fmt: skip
+        build(
+            [
+                "--out",
+                str(root),
+                "--parts",
+                "text,scenes,tokenizer",
+                "--text-sources",
+                "python-docs",
+                "--n-train",
+                "2000",
+                "--n-heldout",
+                "200",
+                "--vocab-size",
+                "2000",
+            ]
+        )
     return root
 
 
@@ -77,15 +91,30 @@ def train_run(name: str, dirs: list[str], args, out: Path) -> tuple[Path, float,
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True)
     (run_dir / MARKER).write_text(json.dumps({"data": dirs}))
-    cfg = TrainConfig(out=str(run_dir), preset=args.preset, data=tuple(dirs), steps=args.steps, seed=args.seed,
-                      batch_size=args.batch_size, seq_len=args.seq_len, save_every=args.steps, log_every=args.steps,
-                      tokenizer=args.tokenizer, precision=args.precision, num_threads=args.threads,
-                      progress=False)  # fmt: skip
+    cfg = TrainConfig(
+        out=str(run_dir),
+        preset=args.preset,
+        data=tuple(dirs),
+        steps=args.steps,
+        seed=args.seed,
+        batch_size=args.batch_size,
+        seq_len=args.seq_len,
+        save_every=args.steps,
+        log_every=args.steps,
+        tokenizer=args.tokenizer,
+        precision=args.precision,
+        num_threads=args.threads,
+        progress=False,
+    )
     t0 = time.perf_counter()
     hist = train(cfg)
     r = cfg.resolved()
-    budget = {"steps": r.steps, "batch_size": r.batch_size, "seq_len": r.seq_len,
-              "tokens": r.steps * r.batch_size * r.seq_len}  # fmt: skip
+    budget = {
+        "steps": r.steps,
+        "batch_size": r.batch_size,
+        "seq_len": r.seq_len,
+        "tokens": r.steps * r.batch_size * r.seq_len,
+    }
     return run_dir, time.perf_counter() - t0, {**budget, "final_loss": hist[-1]["loss"]}
 
 
@@ -98,8 +127,13 @@ def read_budget(run_dir: Path) -> dict:
     state = json.loads((ckpt / "trainer_state.json").read_text())
     tc = state.get("train_config", {})
     b, L = tc.get("batch_size", 0), tc.get("seq_len", 0)
-    return {"steps": state["step"], "batch_size": b, "seq_len": L, "tokens": state["step"] * b * L,
-            "read_from": str(ckpt)}  # fmt: skip
+    return {
+        "steps": state["step"],
+        "batch_size": b,
+        "seq_len": L,
+        "tokens": state["step"] * b * L,
+        "read_from": str(ckpt),
+    }
 
 
 def summarize(res: dict, roles: dict[str, list[str]]) -> dict:
@@ -124,8 +158,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=150)
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--seq-len", type=int, default=128)
-    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"),
-                   help="training precision; auto: bf16 where the hardware runs it natively, else fp32")  # fmt: skip
+    p.add_argument(
+        "--precision",
+        default="auto",
+        choices=("auto", "fp32", "bf16"),
+        help="training precision; auto: bf16 where the hardware runs it natively, else fp32",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on shared cores)")
     p.add_argument("--max-examples", type=int, default=100, help="held-out windows / images per task")
     p.add_argument("--generalist", default=None, help="evaluate this existing run as the generalist")
@@ -150,21 +188,27 @@ def main() -> None:
         plan.append(("generalist", roles["all"]))
     for name, dirs in plan:
         run_dir, train_s, budget = train_run(name, dirs, args, out)
-        print(f"{name}: trained {budget['steps']} steps ({budget['tokens']:,} tokens) in {train_s:.1f}s, "
-              f"final loss {budget['final_loss']:.3f}", flush=True)  # fmt: skip
+        print(
+            f"{name}: trained {budget['steps']} steps ({budget['tokens']:,} tokens) in {train_s:.1f}s, "
+            f"final loss {budget['final_loss']:.3f}",
+            flush=True,
+        )
         runs[name] = {"run_dir": str(run_dir), "train_s": round(train_s, 1), "tasks": len(dirs), **budget}
     if args.generalist is not None:
         runs["generalist"] = {"run_dir": args.generalist, "train_s": None, **read_budget(Path(args.generalist))}
     for name, run in runs.items():
         t0 = time.perf_counter()
         dirs = {"text_specialist": roles["text"], "captions_specialist": roles["captions"]}.get(name, eval_dirs)
-        res = evaluate_vl(run["run_dir"], dirs, max_examples=args.max_examples, seed=args.seed,
-                          tokenizer=args.tokenizer)  # fmt: skip
+        res = evaluate_vl(
+            run["run_dir"], dirs, max_examples=args.max_examples, seed=args.seed, tokenizer=args.tokenizer
+        )
         run.update(summarize(res, roles), eval_s=round(time.perf_counter() - t0, 1))
     g, ts, cs = runs["generalist"], runs["text_specialist"], runs["captions_specialist"]
     # a CIDEr-D ratio is only meaningful once the specialist produces some matching n-grams
-    ratios = {"bits_per_byte": g["bits_per_byte"] / ts["bits_per_byte"],
-              "cider_d": g["cider_d"] / cs["cider_d"] if cs["cider_d"] >= MIN_CIDER else None}  # fmt: skip
+    ratios = {
+        "bits_per_byte": g["bits_per_byte"] / ts["bits_per_byte"],
+        "cider_d": g["cider_d"] / cs["cider_d"] if cs["cider_d"] >= MIN_CIDER else None,
+    }
     print(f"\n{'model':22s} {'tokens':>10s} {'text bits/byte':>15s} {'CIDEr-D':>8s} {'BLEU-4':>7s}")
     for name, r in runs.items():
         bpb = f"{r['bits_per_byte']:.3f}" if "bits_per_byte" in r else "-"
@@ -176,10 +220,20 @@ def main() -> None:
     same = len({r["tokens"] for r in runs.values()}) == 1
     if not same:
         print("warning: the runs' token budgets differ")
-    summary = {"bench": "vl_baselines", "preset": args.preset, "same_token_budget": same, "ratios": ratios,
-               "runs": runs, "max_examples": args.max_examples, "seed": args.seed, "data": data,
-               "precision": args.precision, "precision_reason": precision_why,
-               "total_s": round(time.perf_counter() - t_start, 1), "machine": machine_info()}  # fmt: skip
+    summary = {
+        "bench": "vl_baselines",
+        "preset": args.preset,
+        "same_token_budget": same,
+        "ratios": ratios,
+        "runs": runs,
+        "max_examples": args.max_examples,
+        "seed": args.seed,
+        "data": data,
+        "precision": args.precision,
+        "precision_reason": precision_why,
+        "total_s": round(time.perf_counter() - t_start, 1),
+        "machine": machine_info(),
+    }
     print(json.dumps(summary))
 
 

@@ -10,6 +10,33 @@ from hypothesis import settings
 settings.register_profile("gato", deadline=None)
 settings.load_profile("gato")
 
+# Modules whose tests run whole pipelines (the demo, CLI trainings and evaluations in worker processes, expert
+# collection, learning checks): marked ``e2e``, so ``make test-fast`` (``-m "not slow and not e2e"``) runs the
+# unit tests in about a minute; ``make test`` runs them all.
+E2E_MODULES = {
+    "demo/test_demo.py",
+    "evaluate/test_eval_cli.py",
+    "evaluate/test_eval_runner.py",
+    "experts/test_experts.py",
+    "data/test_data_collect.py",
+    "model/test_model_order.py",
+    "train/test_train_schedule.py",
+    "train/test_train_resume.py",
+    "train/test_train_ddp.py",
+    "bench/test_mlp_floor.py",
+    "vl/test_vl_cli.py",
+    "envs/test_check_env.py",
+    "test_byo_env.py",
+    "test_readme.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    root = config.rootpath / "tests"
+    for item in items:
+        if item.path.relative_to(root).as_posix() in E2E_MODULES:
+            item.add_marker(pytest.mark.e2e)
+
 
 @pytest.fixture
 def use_task_provider(monkeypatch):

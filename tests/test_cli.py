@@ -25,8 +25,16 @@ def test_no_command_prints_help_and_fails(capsys):
 
 
 def test_console_errors_are_one_line_and_tracebacks_on_request(tmp_path, monkeypatch, capsys):
-    argv = ["gato", "eval", "--checkpoint", str(tmp_path / "nope"), "--tasks", "control/CartPole-v1",
-            "--out", str(tmp_path / "o")]  # fmt: skip
+    argv = [
+        "gato",
+        "eval",
+        "--checkpoint",
+        str(tmp_path / "nope"),
+        "--tasks",
+        "control/CartPole-v1",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.delenv("GATO_TRACEBACK", raising=False)
     assert main() == 2
@@ -66,16 +74,34 @@ BAD_FLAGS = [
     (["caption", "--checkpoint", "CK", "x.png", "--image-size", "40"], "--image-size 40: must be a positive multiple"),
     (["caption", "--checkpoint", "CK", "x.png", "--max-tokens", "0"], "--max-tokens 0: must be >= 1"),
     (["viz", "training", "--run", "R", "--last", "0"], "--last 0: must be >= 1"),
-    (["viz", "attention", "--checkpoint", "CK", "--data", "D", "--task", "t", "--timesteps", "0"],
-     "--timesteps 0: must be >= 1"),
+    (
+        ["viz", "attention", "--checkpoint", "CK", "--data", "D", "--task", "t", "--timesteps", "0"],
+        "--timesteps 0: must be >= 1",
+    ),
     (["viz", "embeddings", "--checkpoint", "CK", "--data", "D", "--window", "1"], "--window 1: must be >= 2 tokens"),
     (["vl-data", "--out", "out", "--n-heldout", "0"], "--n-heldout 0: must be >= 1"),
     (["vl-data", "--out", "out", "--vocab-size", "1"], "--vocab-size 1: must be >= 2"),
-    (["finetune", "--checkpoint", "CK", "--task", "control/CartPole-v1", "--data", "D", "--episodes", "0"],
-     "--episodes 0: must be >= 1"),
-    (["finetune", "--checkpoint", "CK", "--task", "control/CartPole-v1", "--data", "D", "--episodes", "2",
-      "--lr", "0"], "--lr 0.0: must be > 0"),
-]  # fmt: skip
+    (
+        ["finetune", "--checkpoint", "CK", "--task", "control/CartPole-v1", "--data", "D", "--episodes", "0"],
+        "--episodes 0: must be >= 1",
+    ),
+    (
+        [
+            "finetune",
+            "--checkpoint",
+            "CK",
+            "--task",
+            "control/CartPole-v1",
+            "--data",
+            "D",
+            "--episodes",
+            "2",
+            "--lr",
+            "0",
+        ],
+        "--lr 0.0: must be > 0",
+    ),
+]
 
 
 @pytest.mark.parametrize("argv, message", BAD_FLAGS, ids=[" ".join(a[:2]) + " " + a[-2] for a, _ in BAD_FLAGS])
@@ -86,8 +112,12 @@ def test_bad_flags_name_the_flag_before_any_work(argv, message, tmp_path, monkey
     import re
 
     monkeypatch.chdir(tmp_path)
-    extra = {"collect": ["--out", "out", *(["--episodes", "1"] if "--episodes" not in argv else [])],
-             "experts": ["--out", "out"], "viz": ["--out", "out/v.png"], "finetune": ["--out", "out"]}  # fmt: skip
+    extra = {
+        "collect": ["--out", "out", *(["--episodes", "1"] if "--episodes" not in argv else [])],
+        "experts": ["--out", "out"],
+        "viz": ["--out", "out/v.png"],
+        "finetune": ["--out", "out"],
+    }
     try:
         rc = main([*argv, *extra.get(argv[0], [])])
     except ValueError as e:

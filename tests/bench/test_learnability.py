@@ -21,8 +21,12 @@ def test_arms_map_to_training_flags():
     base = lb.arm_overrides("base")
     assert not any(v for k, v in base.items() if k not in ("label_sigma", "observation_lookup"))
     assert base["label_sigma"] == 0.0 and base["observation_lookup"] is True  # the paper's embedding
-    assert lb.arm_overrides("ve+nl+pk") | {} == {**base, "value_embedding": True, "observation_lookup": False,
-                                                 "pack": True}  # fmt: skip
+    assert lb.arm_overrides("ve+nl+pk") | {} == {
+        **base,
+        "value_embedding": True,
+        "observation_lookup": False,
+        "pack": True,
+    }
     ve_za = lb.arm_overrides("ve+za")
     assert ve_za["value_embedding"] and ve_za["zero_action_inputs"] and not ve_za["obs_text_targets"]
     assert lb.arm_overrides("ls")["label_sigma"] == lb.LABEL_SIGMA
@@ -44,8 +48,16 @@ def test_nearest_neighbour_returns_the_stored_expert_action(tmp_path):
 
 
 def test_markdown_table_has_one_row_per_run():
-    row = dict(task="control/CartPole-v1", arm="ve", steps=3, tokens=6144, normalized=99.5, success_rate=None,
-               mean_return=498.0, nn_normalized=95.6)  # fmt: skip
+    row = dict(
+        task="control/CartPole-v1",
+        arm="ve",
+        steps=3,
+        tokens=6144,
+        normalized=99.5,
+        success_rate=None,
+        mean_return=498.0,
+        nn_normalized=95.6,
+    )
     table = lb.markdown([row, {**row, "arm": "base", "normalized": None}])
     lines = table.splitlines()
     assert len(lines) == 4 and "| ve | 3 | 6,144 | 99.5 | – | 498.00 | 95.6 |" in lines[2] and "| – |" in lines[3]

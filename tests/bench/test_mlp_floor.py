@@ -16,16 +16,31 @@ def test_mlp_floor_learns_cartpole_and_prints_json(tmp_path):
 
     collect_task("control/CartPole-v1", tmp_path, episodes=4, seed=0, workers=1, progress=False)
     proc = subprocess.run(
-        [sys.executable, str(BENCH / "mlp_floor.py"), "--data", str(tmp_path / "control__CartPole-v1"),
-         "--features", "raw", "mu", "--iters", "400", "--episodes", "2"],
-        capture_output=True, text=True, check=True, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            str(BENCH / "mlp_floor.py"),
+            "--data",
+            str(tmp_path / "control__CartPole-v1"),
+            "--features",
+            "raw",
+            "mu",
+            "--iters",
+            "400",
+            "--episodes",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["bench"] == "mlp_floor" and out["task"] == "control/CartPole-v1" and out["pairs"] == 2000
     assert [r["features"] for r in out["rows"]] == ["raw", "mu"]
     for row in out["rows"]:
         assert row["samples"] == 400 * 256 and len(row["returns"]) == 2
         assert row["mean_return"] > 150  # random play lasts ~25 steps; the LQR expert 500
-    bad = subprocess.run([sys.executable, str(BENCH / "mlp_floor.py"), "--data", str(tmp_path / "nope")],
-                         capture_output=True, text=True)  # fmt: skip
+    bad = subprocess.run(
+        [sys.executable, str(BENCH / "mlp_floor.py"), "--data", str(tmp_path / "nope")], capture_output=True, text=True
+    )
     assert bad.returncode == 2 and "no card.json" in bad.stderr

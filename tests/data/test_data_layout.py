@@ -25,8 +25,25 @@ def root(tmp_path):
 
 
 def _train(tmp_path, data, capsys, *flags) -> tuple[int, str]:
-    argv = ["train", "--preset", "debug", "--data", str(data), "--out", str(tmp_path / "run"), "--steps", "1",
-            "--batch-size", "2", "--seq-len", "32", "--no-progress", "--save-every", "1", *flags]  # fmt: skip
+    argv = [
+        "train",
+        "--preset",
+        "debug",
+        "--data",
+        str(data),
+        "--out",
+        str(tmp_path / "run"),
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+        "--seq-len",
+        "32",
+        "--no-progress",
+        "--save-every",
+        "1",
+        *flags,
+    ]
     code = main(argv)
     return code, capsys.readouterr().err
 

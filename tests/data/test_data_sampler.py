@@ -180,8 +180,9 @@ def test_corrupted_shard_reported_by_sampler(tmp_path):
 def test_observation_text_targets_can_be_dropped_keeping_documents_and_actions(tmp_path):
     _text_task(tmp_path)
     on = MixtureSampler([str(tmp_path)], seq_len=64, batch_size=16, seed=0, text_vocab_size=4000)
-    off = MixtureSampler([str(tmp_path)], seq_len=64, batch_size=16, seed=0, text_tokenizer=on.text_tokenizer,
-                         obs_text_targets=False)  # fmt: skip
+    off = MixtureSampler(
+        [str(tmp_path)], seq_len=64, batch_size=16, seed=0, text_tokenizer=on.text_tokenizer, obs_text_targets=False
+    )
     words = [t.task_id for t in on.tasks].index("g/words")
     ep = on.tasks[words].sequences[0]
     obs_text = (ep.kind == C.KIND_TEXT) & (ep.timestep >= 0)
@@ -237,8 +238,15 @@ def test_packing_covers_the_first_timesteps_as_often_as_the_rest(data):
     # how often each timestep of domain "a" (5 episodes x 30 steps of 6 tokens) appears in a 120-token window:
     # unpacked, the first and last steps are rare; packed (a ring of episodes) every step about equally
     def coverage(pack):
-        s = MixtureSampler([str(data)], seq_len=120, batch_size=64, seed=1, pack=pack, prompt_prob=0.0,
-                           domain_weights={"a": 1, "b": 0, "c": 0})  # fmt: skip
+        s = MixtureSampler(
+            [str(data)],
+            seq_len=120,
+            batch_size=64,
+            seed=1,
+            pack=pack,
+            prompt_prob=0.0,
+            domain_weights={"a": 1, "b": 0, "c": 0},
+        )
         hits = np.zeros(30)
         for i in range(40):
             for p in s.plan_batch(i):

@@ -11,10 +11,14 @@ from gato.utils.precision import resolve_precision
 
 def test_short_demo_end_to_end(tmp_path):
     cfg = DemoConfig(
-        out=str(tmp_path / "demo"), minutes=1.0, preset="debug",
-        tasks=("control/CartPole-v1", "sokoban/Sokoban-6x6-1box"), episodes=3, eval_episodes=2,
+        out=str(tmp_path / "demo"),
+        minutes=1.0,
+        preset="debug",
+        tasks=("control/CartPole-v1", "sokoban/Sokoban-6x6-1box"),
+        episodes=3,
+        eval_episodes=2,
         text_sources="python-docs",
-    )  # fmt: skip
+    )
     report = run_demo(cfg)
     out = tmp_path / "demo"
     text = report.read_text()

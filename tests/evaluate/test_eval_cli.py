@@ -27,9 +27,28 @@ def test_gato_eval_end_to_end(toy_provider, checkpoint, tmp_path, capsys):
     collect_task("toy/Match-v0", data, episodes=4, random_episodes=4, progress=False)
     card = read_card(data / "toy__Match-v0")
     out = tmp_path / "out"
-    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "toy/Hang-v0", "--episodes", "3",
-            "--out", str(out), "--data", str(data), "--batch", "4", "--timeout-s", "1", "--reference-episodes", "2",
-            "--max-context", "64"]  # fmt: skip
+    args = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "toy/Hang-v0",
+        "--episodes",
+        "3",
+        "--out",
+        str(out),
+        "--data",
+        str(data),
+        "--batch",
+        "4",
+        "--timeout-s",
+        "1",
+        "--reference-episodes",
+        "2",
+        "--max-context",
+        "64",
+    ]
     assert main(args) == 0
     info = json.loads((out / "eval_info.json").read_text())
     match, hang = info["tasks"]["toy/Match-v0"], info["tasks"]["toy/Hang-v0"]
@@ -47,8 +66,20 @@ def test_gato_eval_end_to_end(toy_provider, checkpoint, tmp_path, capsys):
 
 
 def test_gato_eval_rejects_parallel_actions_without_zero_action_training(toy_provider, checkpoint, tmp_path):
-    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "1",
-            "--out", str(tmp_path / "o"), "--parallel-actions", "--reference-episodes", "1"]  # fmt: skip
+    args = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "--episodes",
+        "1",
+        "--out",
+        str(tmp_path / "o"),
+        "--parallel-actions",
+        "--reference-episodes",
+        "1",
+    ]
     with pytest.raises(ValueError, match="zero_action_inputs"):
         main(args)
 
@@ -75,17 +106,44 @@ def test_eval_data_takes_a_dataset_root_or_one_tasks_directory(toy_provider, che
 
     data = tmp_path / "data"
     collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)
-    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "1",
-            "--max-context", "64", "--reference-episodes", "1"]  # fmt: skip
+    args = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "--episodes",
+        "1",
+        "--max-context",
+        "64",
+        "--reference-episodes",
+        "1",
+    ]
     with pytest.raises(FileNotFoundError, match="--data .*nope: no such directory"):
         main([*args, "--out", str(tmp_path / "o"), "--data", str(tmp_path / "nope")])
     assert main([*args, "--out", str(tmp_path / "one"), "--data", str(data / "toy__Match-v0")]) == 0
     capsys.readouterr()
-    assert main([*args, "--out", str(tmp_path / "root"), "--data", str(data), "--tasks", "toy/Match-v0",
-                 "toy/Hang-v0", "--timeout-s", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                *args,
+                "--out",
+                str(tmp_path / "root"),
+                "--data",
+                str(data),
+                "--tasks",
+                "toy/Match-v0",
+                "toy/Hang-v0",
+                "--timeout-s",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert "has no task dir for 1 task(s) (toy/Hang-v0): they run unprompted" in capsys.readouterr().out
-    one, root = (json.loads((tmp_path / d / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
-                 for d in ("one", "root"))  # fmt: skip
+    one, root = (
+        json.loads((tmp_path / d / "eval_info.json").read_text())["tasks"]["toy/Match-v0"] for d in ("one", "root")
+    )
     assert one["prompt"] == root["prompt"] and one["prompt"] is not None
     assert one["returns_source"] == root["returns_source"] == {"random": "card", "expert": "card"}
 
@@ -100,8 +158,23 @@ def test_max_steps_caps_episodes_and_measures_references_under_the_cap(toy_provi
 
     data = tmp_path / "data"
     collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)
-    common = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--data",
-              str(data), "--batch", "2", "--reference-episodes", "2", "--max-context", "64"]  # fmt: skip
+    common = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "--episodes",
+        "2",
+        "--data",
+        str(data),
+        "--batch",
+        "2",
+        "--reference-episodes",
+        "2",
+        "--max-context",
+        "64",
+    ]
     assert main([*common, "--out", str(tmp_path / "capped"), "--max-steps", "2"]) == 0
     match = json.loads((tmp_path / "capped" / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
     assert match["max_steps"] == 2 and 0 <= match["mean_return"] <= 2.0
@@ -117,8 +190,21 @@ def test_max_steps_caps_episodes_and_measures_references_under_the_cap(toy_provi
 
 
 def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_path, capsys):
-    common = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "4", "--batch", "2",
-              "--reference-episodes", "2", "--max-context", "64"]  # fmt: skip
+    common = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "--episodes",
+        "4",
+        "--batch",
+        "2",
+        "--reference-episodes",
+        "2",
+        "--max-context",
+        "64",
+    ]
     full = tmp_path / "full"
     assert main([*common, "--out", str(full)]) == 0
     want = json.loads((full / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]
@@ -161,9 +247,25 @@ def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_p
 
 def test_a_resumed_eval_reruns_failed_reference_rollouts(toy_provider, checkpoint, tmp_path, capsys):
     """toy/Hang-v0 hangs on odd seeds: reference rollout 1 of each policy times out, and runs again on resume."""
-    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Hang-v0", "--episodes", "1", "--batch", "2",
-            "--timeout-s", "1", "--reference-episodes", "2", "--max-context", "64",
-            "--out", str(tmp_path / "o")]  # fmt: skip
+    args = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Hang-v0",
+        "--episodes",
+        "1",
+        "--batch",
+        "2",
+        "--timeout-s",
+        "1",
+        "--reference-episodes",
+        "2",
+        "--max-context",
+        "64",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert main(args) == 0
     journal = tmp_path / "o" / "episodes.jsonl"
     n_refs = journal.read_text().count('"reference_episode"')
@@ -187,8 +289,23 @@ def test_a_journal_cut_in_its_first_line_or_of_other_data_is_handled(
     out = tmp_path / "o"
     out.mkdir()
     (out / "episodes.jsonl").write_text('{"journal": 1, "ke')  # stopped while writing its header
-    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--batch", "2",
-            "--data", str(data), "--max-context", "64", "--out", str(out)]  # fmt: skip
+    args = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "--episodes",
+        "2",
+        "--batch",
+        "2",
+        "--data",
+        str(data),
+        "--max-context",
+        "64",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     assert json.loads((out / "eval_info.json").read_text())["tasks"]["toy/Match-v0"]["episodes"] == 2
     monkeypatch.chdir(checkpoint.parent)  # the same checkpoint named by a relative path resumes the same run
@@ -205,8 +322,23 @@ def test_a_journal_cut_in_its_first_line_or_of_other_data_is_handled(
 def test_a_journal_of_the_older_key_still_resumes(toy_provider, checkpoint, tmp_path, capsys, monkeypatch):
     """Journals written before the key held per-task inputs and an absolute checkpoint path resume."""
     out = tmp_path / "o"
-    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--batch", "2",
-            "--reference-episodes", "1", "--max-context", "64", "--out", str(out)]  # fmt: skip
+    args = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "--episodes",
+        "2",
+        "--batch",
+        "2",
+        "--reference-episodes",
+        "1",
+        "--max-context",
+        "64",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     lines = (out / "episodes.jsonl").read_text().splitlines()
     header = json.loads(lines[0])
@@ -252,8 +384,21 @@ def test_eval_records_its_seed_and_precision_and_warns_on_collection_seeds(toy_p
 
     data = tmp_path / "data"
     collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)  # seeds 0 + i
-    common = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "--episodes", "2", "--batch", "2",
-              "--data", str(data), "--max-context", "64"]  # fmt: skip
+    common = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--tasks",
+        "toy/Match-v0",
+        "--episodes",
+        "2",
+        "--batch",
+        "2",
+        "--data",
+        str(data),
+        "--max-context",
+        "64",
+    ]
     capsys.readouterr()
     assert main([*common, "--out", str(tmp_path / "default")]) == 0
     lines = capsys.readouterr().out.splitlines()

@@ -101,8 +101,9 @@ def test_cache_and_no_cache_policies_act_identically(debug_model):
     spec = TimestepSpec(OBS, ACT)
     acts = {}
     for use_cache in (True, False):
-        p = traced(GatoPolicy if use_cache else RecomputePolicy)(debug_model, spec, prompt=_demo(spec, 3),
-                                                                 max_context=64, temperature=1.0, seed=5)  # fmt: skip
+        p = traced(GatoPolicy if use_cache else RecomputePolicy)(
+            debug_model, spec, prompt=_demo(spec, 3), max_context=64, temperature=1.0, seed=5
+        )
         rng = np.random.default_rng(1)
         acts[use_cache] = [p.act(rng.normal(size=4).astype(np.float32)) for _ in range(20)]
         acts[f"trace{use_cache}"] = p.trace
@@ -115,11 +116,13 @@ def test_parallel_action_sampling_matches_autoregressive_on_a_zero_action_model(
     spec = TimestepSpec(OBS, ACT)
     runs = {}
     for parallel in (False, True):
-        p = traced(GatoPolicy)(zero_action_model, spec, prompt=_demo(spec, 4), batch_size=2, max_context=70,
-                               parallel_actions=parallel)  # fmt: skip
+        p = traced(GatoPolicy)(
+            zero_action_model, spec, prompt=_demo(spec, 4), batch_size=2, max_context=70, parallel_actions=parallel
+        )
         runs[parallel] = (_run(p, 15, np.random.default_rng(2)), p)
-    np.testing.assert_allclose(np.stack([np.stack(a) for a in runs[True][0]]),
-                               np.stack([np.stack(a) for a in runs[False][0]]))  # fmt: skip
+    np.testing.assert_allclose(
+        np.stack([np.stack(a) for a in runs[True][0]]), np.stack([np.stack(a) for a in runs[False][0]])
+    )
     par = runs[True][1]
     steps = par.stats["forwards"] - par.stats["prefill_forwards"]
     assert steps == 15  # one forward per step, besides the prompt's and the re-prefills'
@@ -235,8 +238,10 @@ def test_near_full_steps_beside_long_actions_fit_the_cache(debug_model):
     window: the cache (2 x max_context + the longest action) never overflows, and released rows hold no keys."""
     box = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
     wide = gym.spaces.Box(-np.inf, np.inf, (62,), np.float32)
-    ctx = {"A": TaskContext(TimestepSpec(box, gym.spaces.Box(-1, 1, (8,), np.float32))),
-           "C": TaskContext(TimestepSpec(wide, gym.spaces.Discrete(3)))}  # fmt: skip
+    ctx = {
+        "A": TaskContext(TimestepSpec(box, gym.spaces.Box(-1, 1, (8,), np.float32))),
+        "C": TaskContext(TimestepSpec(wide, gym.spaces.Discrete(3))),
+    }
     p = traced(BatchedPolicy)(debug_model, ctx, batch_size=3, max_context=64)
     p.reset([0, 2], "A")
     p.reset([1], "C")
@@ -255,8 +260,9 @@ def test_every_policy_resets_with_one_signature(debug_model):
     spec = TimestepSpec(OBS, ACT)
     one = GatoPolicy(debug_model, spec, batch_size=2, max_context=64, temperature=1.0)
     one.reset([1], GatoPolicy.TASK, seeds=[7])
-    two = BatchedPolicy(debug_model, {"a": TaskContext(spec), "b": TaskContext(spec)}, batch_size=2, max_context=64,
-                        temperature=1.0)  # fmt: skip
+    two = BatchedPolicy(
+        debug_model, {"a": TaskContext(spec), "b": TaskContext(spec)}, batch_size=2, max_context=64, temperature=1.0
+    )
     two.reset(None, "b", seeds=[3, 7])
     obs = np.zeros(4, np.float32)
     np.testing.assert_array_equal(one.step({1: obs})[1], two.step({1: obs})[1])  # same seed, same sample

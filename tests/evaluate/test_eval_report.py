@@ -65,21 +65,34 @@ def test_figure5_counts():
 
 def _eps(task, returns, failures=()):
     out = [EpisodeResult(task, i, i, "ok", r, 6, r > 0) for i, r in enumerate(returns)]
-    out += [EpisodeResult(task, len(returns) + j, len(returns) + j, st, None, 2, None, error=e)
-            for j, (st, e) in enumerate(failures)]  # fmt: skip
+    out += [
+        EpisodeResult(task, len(returns) + j, len(returns) + j, st, None, 2, None, error=e)
+        for j, (st, e) in enumerate(failures)
+    ]
     return out
 
 
 def test_task_summary_and_report(tmp_path):
     src = {"random": "card", "expert": "card"}
     tasks = {
-        "a/one": task_summary(_eps("a/one", [2.0, 4.0], [("timeout", "too slow")]), random_return=1.0,
-                              expert_return=5.0, has_success=True, returns_source=src),
-        "a/two": task_summary(_eps("a/two", [10.0]), random_return=0.0, expert_return=10.0, has_success=False,
-                              returns_source=src),
-        "b/three": task_summary(_eps("b/three", [0.0]), random_return=0.0, expert_return=None, has_success=False,
-                                returns_source={"random": "card", "expert": "unavailable"}),
-    }  # fmt: skip
+        "a/one": task_summary(
+            _eps("a/one", [2.0, 4.0], [("timeout", "too slow")]),
+            random_return=1.0,
+            expert_return=5.0,
+            has_success=True,
+            returns_source=src,
+        ),
+        "a/two": task_summary(
+            _eps("a/two", [10.0]), random_return=0.0, expert_return=10.0, has_success=False, returns_source=src
+        ),
+        "b/three": task_summary(
+            _eps("b/three", [0.0]),
+            random_return=0.0,
+            expert_return=None,
+            has_success=False,
+            returns_source={"random": "card", "expert": "unavailable"},
+        ),
+    }
     one = tasks["a/one"]
     assert one["episodes"] == 2 and one["attempted"] == 3 and one["mean_return"] == 3.0
     assert one["normalized_score"] == pytest.approx(50.0) and one["success_rate"] == 1.0
@@ -112,8 +125,12 @@ def test_merge_reports_unions_tasks_and_recomputes_domains(tmp_path):
 
     cfg = {"checkpoint_resolved": "runs/x/checkpoint-5", "seed": 3}
     write_report(tmp_path / "p", {"babyai/a": summary("babyai/a", [5.0, 5.0])}, config=cfg)
-    write_report(tmp_path / "q", {"babyai/b": summary("babyai/b", [10.0]), "c/d": summary("c/d", [0.0])},
-                 config=cfg, vl={"text/t": {"bits_per_byte": 2.0}})  # fmt: skip
+    write_report(
+        tmp_path / "q",
+        {"babyai/b": summary("babyai/b", [10.0]), "c/d": summary("c/d", [0.0])},
+        config=cfg,
+        vl={"text/t": {"bits_per_byte": 2.0}},
+    )
     info = merge_reports([tmp_path / "p", tmp_path / "q"], tmp_path / "m")
     assert set(info["tasks"]) == {"babyai/a", "babyai/b", "c/d"} and info["vl"] == {"text/t": {"bits_per_byte": 2.0}}
     assert info["domains"]["babyai"]["mean"] == pytest.approx(75.0) and info["domains"]["all"]["tasks"] == 3
@@ -133,10 +150,11 @@ def test_merge_reports_unions_tasks_and_recomputes_domains(tmp_path):
 def test_coverage_counts_scored_registered_tasks_and_names_the_missing(tmp_path):
     src = {"random": "card", "expert": "card"}
     tasks = {
-        "babyai/a": task_summary(_eps("babyai/a", [5.0]), random_return=0.0, expert_return=10.0, has_success=False,
-                                 returns_source=src),
+        "babyai/a": task_summary(
+            _eps("babyai/a", [5.0]), random_return=0.0, expert_return=10.0, has_success=False, returns_source=src
+        ),
         "babyai/b": {"episodes": 0, "normalized_score": None},  # attempted, every episode failed
-    }  # fmt: skip
+    }
     registered = {"babyai": ["babyai/a", "babyai/b", "babyai/c"], "atari": ["atari/p"]}
     cov = coverage(tasks, registered)
     assert cov["babyai"] == {"registered": 3, "scored": 1, "missing": ["babyai/b", "babyai/c"]}
@@ -165,8 +183,9 @@ def test_eval_merge_cli_coverage_counts_only_tasks_with_an_expert(tmp_path, monk
     }
     monkeypatch.setattr(registry, "all_tasks", lambda: fake)
     src = {"random": "card", "expert": "card"}
-    t = task_summary(_eps("babyai/a", [5.0]), random_return=0.0, expert_return=10.0, has_success=False,
-                     returns_source=src)  # fmt: skip
+    t = task_summary(
+        _eps("babyai/a", [5.0]), random_return=0.0, expert_return=10.0, has_success=False, returns_source=src
+    )
     write_report(tmp_path / "p", {"babyai/a": t}, config={"checkpoint_resolved": "c"})
     args = argparse.Namespace(dirs=[str(tmp_path / "p")], out=str(tmp_path / "m"), markdown=True, coverage=True)
     assert eval_merge.run(args) == 0

@@ -20,8 +20,11 @@ def _tasks(ids, timeout_s=None):
         env = task.make_env()
         spec = TimestepSpec(env.observation_space, env.action_space)
         env.close()
-        out.append(EvalTask(tid, TaskContext(spec), task.max_episode_steps, timeout_s or task.episode_timeout_s,
-                            task.success_key))  # fmt: skip
+        out.append(
+            EvalTask(
+                tid, TaskContext(spec), task.max_episode_steps, timeout_s or task.episode_timeout_s, task.success_key
+            )
+        )
     return out
 
 
@@ -84,8 +87,14 @@ def test_reference_rollouts_skip_the_episodes_already_done(toy_provider):
     full = run_rollouts(["toy/Match-v0"], "random", episodes=3, num_envs=2, on_episode=seen.append)["toy/Match-v0"]
     assert sorted(r.index for r in seen) == [0, 1, 2]
     seen.clear()
-    again = run_rollouts(["toy/Match-v0"], "random", episodes=3, num_envs=2, on_episode=seen.append,
-                         done={"toy/Match-v0": [full[2], full[0]]})["toy/Match-v0"]  # fmt: skip
+    again = run_rollouts(
+        ["toy/Match-v0"],
+        "random",
+        episodes=3,
+        num_envs=2,
+        on_episode=seen.append,
+        done={"toy/Match-v0": [full[2], full[0]]},
+    )["toy/Match-v0"]
     assert [r.index for r in seen] == [1]  # only the missing episode ran
     assert [r.to_dict() for r in again] == [r.to_dict() for r in full]
     seen.clear()
@@ -110,8 +119,9 @@ def test_torch_experts_in_forked_workers_after_the_parent_used_its_threads(toy_p
 
 def test_videos_of_the_first_episodes(toy_provider, debug_model, tmp_path):
     pytest.importorskip("imageio_ffmpeg")
-    res = evaluate_policy(debug_model, _tasks(["toy/Match-v0"]), episodes=2, batch_size=2, video_episodes=1,
-                          video_dir=tmp_path)  # fmt: skip
+    res = evaluate_policy(
+        debug_model, _tasks(["toy/Match-v0"]), episodes=2, batch_size=2, video_episodes=1, video_dir=tmp_path
+    )
     eps = res["toy/Match-v0"]
     assert eps[0].video is not None and eps[1].video is None
     assert (tmp_path / "toy__Match-v0__ep000.mp4").stat().st_size > 0

@@ -43,6 +43,16 @@ def pretrained(toy_data, tmp_path_factory):
 
     run = tmp_path_factory.mktemp("pretrain")
     dirs = heldout_pretraining_dirs([toy_data], ["ftoy/Pick-v0"])
-    train(TrainConfig(out=str(run), preset="debug", data=tuple(map(str, dirs)), steps=2, batch_size=2, seq_len=64,
-                      progress=False, log_every=1))  # fmt: skip
+    train(
+        TrainConfig(
+            out=str(run),
+            preset="debug",
+            data=tuple(map(str, dirs)),
+            steps=2,
+            batch_size=2,
+            seq_len=64,
+            progress=False,
+            log_every=1,
+        )
+    )
     return latest_checkpoint(run)

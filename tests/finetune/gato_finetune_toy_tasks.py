@@ -63,8 +63,14 @@ def write_dataset(root, task_id: str, episodes: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     env = PickEnv()
     d = root / task_dir_name(task_id)
-    w = EpisodeWriter(d, task_id=task_id, domain="ftoy", observation_space=env.observation_space,
-                      action_space=env.action_space, shard_episodes=16)  # fmt: skip
+    w = EpisodeWriter(
+        d,
+        task_id=task_id,
+        domain="ftoy",
+        observation_space=env.observation_space,
+        action_space=env.action_space,
+        shard_episodes=16,
+    )
     w.card_extra = {"random": {"mean": RANDOM_RETURN, "episodes": 0}}
     for i in range(episodes):
         p_expert = rng.uniform()

@@ -13,8 +13,24 @@ from gato.finetune.smoothing import moving_average
 from gato.utils.precision import resolve_precision
 from gato.utils.seeds import EVAL_SEED_BASE
 
-ARGS = ["--task", "ftoy/Pick-v0", "--episodes", "3", "--steps", "4", "--eval-every", "2", "--eval-episodes", "2",
-        "--batch-size", "2", "--seq-len", "64", "--seed", "1"]  # fmt: skip
+ARGS = [
+    "--task",
+    "ftoy/Pick-v0",
+    "--episodes",
+    "3",
+    "--steps",
+    "4",
+    "--eval-every",
+    "2",
+    "--eval-episodes",
+    "2",
+    "--batch-size",
+    "2",
+    "--seq-len",
+    "64",
+    "--seed",
+    "1",
+]
 
 
 def _weights(d):
@@ -48,15 +64,39 @@ def test_finetune_pretrained_and_scratch_then_plot(toy_provider, toy_data, pretr
 
     ref = tmp_path / "ref"
     sub = out / "data" / "ftoy__Pick-v0"
-    cfg = TrainConfig(out=str(ref), preset="debug", data=(str(sub),), steps=4, seed=1, batch_size=2, seq_len=64,
-                      init_from=str(pretrained), finetune=True, progress=False)  # fmt: skip
+    cfg = TrainConfig(
+        out=str(ref),
+        preset="debug",
+        data=(str(sub),),
+        steps=4,
+        seed=1,
+        batch_size=2,
+        seq_len=64,
+        init_from=str(pretrained),
+        finetune=True,
+        progress=False,
+    )
     train(cfg, sampler=MixtureSampler([str(sub)], seq_len=64, batch_size=2, seed=1))
     uninterrupted = _weights(ref / "checkpoint-4")
     assert all(torch.equal(uninterrupted[k], tuned[k]) for k in tuned)
 
     scratch = tmp_path / "scr"
-    assert main(["finetune", "--checkpoint", str(pretrained), "--data", str(toy_data), "--out", str(scratch),
-                 "--from-scratch", *ARGS]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "finetune",
+                "--checkpoint",
+                str(pretrained),
+                "--data",
+                str(toy_data),
+                "--out",
+                str(scratch),
+                "--from-scratch",
+                *ARGS,
+            ]
+        )
+        == 0
+    )
     s = json.loads((scratch / "finetune_results.json").read_text())
     assert s["init"] == "scratch" and s["train"]["lr"] == 1e-3  # the debug preset's pretraining lr
     assert s["subset"]["episode_indices"] == r["subset"]["episode_indices"]  # same cascade seed, same demos
@@ -71,8 +111,19 @@ def test_finetune_pretrained_and_scratch_then_plot(toy_provider, toy_data, pretr
 
 
 def test_finetune_refuses_a_task_the_checkpoint_was_pretrained_on(toy_provider, toy_data, pretrained, tmp_path, capsys):
-    args = ["finetune", "--checkpoint", str(pretrained), "--data", str(toy_data), "--out", str(tmp_path / "o"),
-            "--task", "ftoy/Other-v0", "--episodes", "1"]  # fmt: skip
+    args = [
+        "finetune",
+        "--checkpoint",
+        str(pretrained),
+        "--data",
+        str(toy_data),
+        "--out",
+        str(tmp_path / "o"),
+        "--task",
+        "ftoy/Other-v0",
+        "--episodes",
+        "1",
+    ]
     assert main(args) == 2
     assert "was pretrained on 'ftoy/Other-v0'" in capsys.readouterr().err
     assert main(["finetune", "--task", "ftoy/Pick-v0"]) == 2

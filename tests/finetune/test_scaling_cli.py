@@ -15,7 +15,9 @@ from gato.utils.seeds import EVAL_SEED_BASE
 def test_plan_matches_tokens_and_rejects_bad_requests():
     p = plan(ScalingConfig(presets=["tiny", "small"], tokens=10 * 8 * 1024, data=[], out=""))
     assert {k: (v["steps"], v["tokens_per_step"], v["save_every"]) for k, v in p.items()} == {
-        "tiny": (10, 8192, 2), "small": (10, 8192, 2)}  # fmt: skip
+        "tiny": (10, 8192, 2),
+        "small": (10, 8192, 2),
+    }
     with pytest.raises(ValueError, match="different sequence lengths"):
         plan(ScalingConfig(presets=["debug", "tiny"], tokens=10**6, data=[], out=""))
     with pytest.raises(ValueError, match="less than one step"):
@@ -30,9 +32,29 @@ def test_plan_matches_tokens_and_rejects_bad_requests():
 
 def test_scaling_end_to_end(toy_provider, toy_data, tmp_path):
     out = tmp_path / "scaling"
-    args = ["scaling", "--presets", "debug", "tiny", "--tokens", "512", "--batch-size", "2", "--seq-len", "64",
-            "--data", str(toy_data), "--out", str(out), "--eval-points", "2", "--eval-episodes", "2",
-            "--eval-tasks", "ftoy/Pick-v0", "--no-progress"]  # fmt: skip
+    args = [
+        "scaling",
+        "--presets",
+        "debug",
+        "tiny",
+        "--tokens",
+        "512",
+        "--batch-size",
+        "2",
+        "--seq-len",
+        "64",
+        "--data",
+        str(toy_data),
+        "--out",
+        str(out),
+        "--eval-points",
+        "2",
+        "--eval-episodes",
+        "2",
+        "--eval-tasks",
+        "ftoy/Pick-v0",
+        "--no-progress",
+    ]
     assert main(args) == 0
     s = json.loads((out / "scaling.json").read_text())
     assert s["eval_tasks"] == ["ftoy/Pick-v0"]
@@ -40,7 +62,7 @@ def test_scaling_end_to_end(toy_provider, toy_data, tmp_path):
     assert s["config"]["precision"] == resolve_precision("auto", "auto")[0]  # resolved, never "auto"
     state = json.loads(next((out / "debug").glob("checkpoint-*/trainer_state.json")).read_text())
     assert state["train_config"]["precision"] == s["config"]["precision"]
-    for p, params in (("debug", 1_139_456), ("tiny", 5_534_752)):
+    for p, params in (("debug", 1_139_456), ("tiny", 6_651_040)):
         v = s["presets"][p]
         assert v["steps"] == 4 and v["params"] == params
         assert [x["tokens"] for x in v["loss"]] == [128, 256, 384, 512]

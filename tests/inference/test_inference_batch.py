@@ -50,17 +50,20 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
-def test_inference_imports_neither_evaluate_nor_vl_and_vl_never_imports_the_suite():
+def test_imports_flow_one_way_evaluate_then_vl_then_inference():
     for f in (SRC / "inference").glob("*.py"):
         up = {m for m in _imports(f) if m.startswith(("gato.evaluate", "gato.vl"))}
         assert not up, f"{f.name} imports {up}"
     for f in (SRC / "vl").glob("*.py"):
-        bad = {m for m in _imports(f) if m in ("gato.evaluate.suite", "gato.evaluate.context")}
+        bad = {m for m in _imports(f) if m.startswith("gato.evaluate")}
         assert not bad, f"vl/{f.name} imports {bad}"
 
 
-def test_vl_evaluation_loads_without_the_eval_suite():
-    code = "import sys, gato.vl.evaluate; assert 'gato.evaluate.suite' not in sys.modules"
+def test_vl_evaluation_loads_without_the_evaluate_package():
+    code = (
+        "import sys, gato.vl.evaluate, gato.vl.generate; "
+        "assert not [m for m in sys.modules if m.startswith('gato.evaluate')]"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -29,8 +29,12 @@ def save_checkpoint(d: Path, *, seq_len: int | None = None, text: bool = False) 
     if text:
         from gato.tokenizers.text import TextTokenizer
 
-        lines = [f"the {c} {s} is on the {p}" for c in ("red", "blue", "green") for s in ("ball", "box", "key")
-                 for p in ("left", "right", "top")]  # fmt: skip
+        lines = [
+            f"the {c} {s} is on the {p}"
+            for c in ("red", "blue", "green")
+            for s in ("ball", "box", "key")
+            for p in ("left", "right", "top")
+        ]
         TextTokenizer.train(lines, vocab_size=40, exact=False).save(d)
     return d
 
@@ -116,8 +120,16 @@ def test_a_bad_file_raises_one_line_naming_it(text_free, tmp_path, spoil, what):
 @pytest.mark.parametrize("spoil", [truncated_weights, broken_config], ids=["weights", "config"])
 def test_the_console_prints_a_bad_file_as_one_line(text_free, tmp_path, monkeypatch, capsys, spoil):
     bad = spoil(_copy(text_free, tmp_path / "ckpt"))
-    argv = ["gato", "eval", "--checkpoint", str(tmp_path / "ckpt"), "--tasks", "control/CartPole-v1",
-            "--out", str(tmp_path / "o")]  # fmt: skip
+    argv = [
+        "gato",
+        "eval",
+        "--checkpoint",
+        str(tmp_path / "ckpt"),
+        "--tasks",
+        "control/CartPole-v1",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.delenv("GATO_TRACEBACK", raising=False)
     assert main() == 2
@@ -130,8 +142,14 @@ def test_finetune_refuses_a_bad_checkpoint_before_writing_its_out(text_free, tmp
     from gato.finetune.runner import FinetuneConfig, run_finetune
 
     truncated_weights(_copy(text_free, tmp_path / "ckpt"))
-    cfg = FinetuneConfig(checkpoint=str(tmp_path / "ckpt"), task="control/CartPole-v1", data=str(tmp_path),
-                         episodes=1, out=str(tmp_path / "out"), device="cpu")  # fmt: skip
+    cfg = FinetuneConfig(
+        checkpoint=str(tmp_path / "ckpt"),
+        task="control/CartPole-v1",
+        data=str(tmp_path),
+        episodes=1,
+        out=str(tmp_path / "out"),
+        device="cpu",
+    )
     with pytest.raises(ValueError, match="model.safetensors: not a readable safetensors file"):
         run_finetune(cfg, log=lambda *_: None)
     assert not (tmp_path / "out").exists()

@@ -188,8 +188,9 @@ def test_value_octaves_add_fourier_features_to_continuous_tokens_only():
     linear, fourier = _model(value_embedding=True), _model(value_embedding=True, value_octaves=2)
     assert fourier.embed.value_dir.weight.shape[1] == 5 * linear.embed.value_dir.weight.shape[1]
     state = linear.state_dict()
-    state["embed.value_dir.weight"] = torch.cat([state["embed.value_dir.weight"]] + [torch.zeros_like(
-        state["embed.value_dir.weight"])] * 4, 1)  # fmt: skip
+    state["embed.value_dir.weight"] = torch.cat(
+        [state["embed.value_dir.weight"]] + [torch.zeros_like(state["embed.value_dir.weight"])] * 4, 1
+    )
     fourier.load_state_dict(state)
     with torch.no_grad():
         torch.testing.assert_close(fourier.embed(batch), linear.embed(batch))  # zero Fourier rows: the linear term

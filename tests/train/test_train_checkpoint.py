@@ -163,7 +163,10 @@ def test_model_options_are_saved_in_config_and_unset_ones_keep_the_preset(tmp_pa
     c = GatoModel.from_pretrained(tmp_path / "b" / "checkpoint-2").config
     p = get_preset("debug")
     assert (c.value_embedding, c.kind_embedding, c.zero_action_inputs) == (
-        p.value_embedding, p.kind_embedding, p.zero_action_inputs)  # fmt: skip
+        p.value_embedding,
+        p.kind_embedding,
+        p.zero_action_inputs,
+    )
 
 
 def test_model_option_flags_parse_both_ways():
@@ -173,8 +176,23 @@ def test_model_option_flags_parse_both_ways():
 
     ap = argparse.ArgumentParser()
     add_arguments(ap)
-    on = from_args(ap.parse_args(["--out", "r", "--value-embedding", "--no-zero-action-inputs", "--label-sigma", "8",
-                                  "--no-obs-text-targets", "--schedule", "time", "--max-minutes", "1"]))  # fmt: skip
+    on = from_args(
+        ap.parse_args(
+            [
+                "--out",
+                "r",
+                "--value-embedding",
+                "--no-zero-action-inputs",
+                "--label-sigma",
+                "8",
+                "--no-obs-text-targets",
+                "--schedule",
+                "time",
+                "--max-minutes",
+                "1",
+            ]
+        )
+    )
     assert on.value_embedding is True and on.zero_action_inputs is False and on.label_sigma == 8.0
     assert on.obs_text_targets is False and on.schedule == "time"
     unset = from_args(ap.parse_args(["--out", "r"]))
@@ -188,7 +206,8 @@ def test_model_option_flags_parse_both_ways():
         assert TrainConfig(out="r", preset=preset).resolved().pack is d["pack"]
     assert from_args(ap.parse_args(["--out", "r", "--pack"])).pack is True
     assert TrainConfig(out="r", preset="tiny", pack=not PRESET_DEFAULTS["tiny"]["pack"]).resolved().pack is (
-        not PRESET_DEFAULTS["tiny"]["pack"])  # fmt: skip
+        not PRESET_DEFAULTS["tiny"]["pack"]
+    )
 
 
 @pytest.mark.slow

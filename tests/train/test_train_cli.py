@@ -44,8 +44,11 @@ def test_domain_weights_flag_reaches_the_sampler(monkeypatch):
     from gato.train.distributed import DistInfo
     from gato.train.loop import build_sampler
 
-    cfg = from_args(build_parser().parse_args("train --preset debug --data d --out o --domain-weights babyai=3 "
-                                              "metaworld=2.5 atari=0".split()))  # fmt: skip
+    cfg = from_args(
+        build_parser().parse_args(
+            "train --preset debug --data d --out o --domain-weights babyai=3 metaworld=2.5 atari=0".split()
+        )
+    )
     assert cfg.domain_weights == ("babyai=3", "metaworld=2.5", "atari=0")
     assert cfg.domain_weight_map() == {"babyai": 3.0, "metaworld": 2.5, "atari": 0.0}
     assert cfg.to_dict()["domain_weights"] == ["babyai=3", "metaworld=2.5", "atari=0"]
@@ -109,8 +112,17 @@ def test_auto_precision_is_resolved_once_printed_first_and_recorded(tmp_path, ca
     from gato.train import train
 
     monkeypatch.setattr(precision_mod, "read_cpu_info", lambda: ("AMD EPYC", frozenset({"avx2"})))
-    cfg = TrainConfig(out=str(tmp_path), preset="debug", steps=1, seq_len=32, batch_size=2, device="cpu",
-                      save_every=1, log_every=1, progress=False)  # fmt: skip
+    cfg = TrainConfig(
+        out=str(tmp_path),
+        preset="debug",
+        steps=1,
+        seq_len=32,
+        batch_size=2,
+        device="cpu",
+        save_every=1,
+        log_every=1,
+        progress=False,
+    )
     assert cfg.precision == "auto"
     train(cfg, SyntheticSampler(seq_len=32, batch_size=2, seed=0))
     first = capsys.readouterr().out.splitlines()[0]

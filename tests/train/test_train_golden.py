@@ -18,22 +18,59 @@ from gato.model.modeling_gato import GatoModel
 from gato.train import TrainConfig, train
 
 GOLDEN = [
-    10.3918, 10.420647, 10.388097, 10.401846, 10.384363, 10.396021, 10.379412, 10.413851, 10.352056, 10.351249,
-    10.350065, 10.355802, 10.309821, 10.290842, 10.359921, 10.310374, 10.258905, 10.26525, 10.248225, 10.121866,
-]  # fmt: skip
+    10.3918,
+    10.420647,
+    10.388097,
+    10.401846,
+    10.384363,
+    10.396021,
+    10.379412,
+    10.413851,
+    10.352056,
+    10.351249,
+    10.350065,
+    10.355802,
+    10.309821,
+    10.290842,
+    10.359921,
+    10.310374,
+    10.258905,
+    10.26525,
+    10.248225,
+    10.121866,
+]
 POSITIONS = [8, 16, 24, 32]  # every row of the held-out batch is valid there (its shortest row has 37 tokens)
 GOLDEN_LOGITS = [
-    -0.056671, 0.151934, 0.449534, 0.060403, 0.146757, 0.169122, 0.20346, -0.061195, 0.414642, -0.087858, 0.027636,
+    -0.056671,
+    0.151934,
+    0.449534,
+    0.060403,
+    0.146757,
+    0.169122,
+    0.20346,
+    -0.061195,
+    0.414642,
+    -0.087858,
+    0.027636,
     0.599368,
-]  # (row, position) in row-major order  # fmt: skip
+]  # (row, position) in row-major order
 LOGIT_ATOL = 2e-5
 
 
 def _train(tmp_path, **overrides) -> tuple[list[float], list[float]]:
     cfg = TrainConfig(
-        out=str(tmp_path), preset="debug", steps=20, decay_steps=30, seq_len=64, batch_size=4, precision="fp32",
-        log_every=10, save_every=20, progress=False, **overrides,
-    )  # fmt: skip
+        out=str(tmp_path),
+        preset="debug",
+        steps=20,
+        decay_steps=30,
+        seq_len=64,
+        batch_size=4,
+        precision="fp32",
+        log_every=10,
+        save_every=20,
+        progress=False,
+        **overrides,
+    )
     losses = [h["loss"] for h in train(cfg, SyntheticSampler(seq_len=64, batch_size=4, seed=0))]
     model = GatoModel.from_pretrained(tmp_path / "checkpoint-20").eval()
     batch = SyntheticSampler(seq_len=64, batch_size=3, seed=1, train=False).batch_at(0)

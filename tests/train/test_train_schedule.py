@@ -10,8 +10,17 @@ from gato.train.optim import lr_at, lr_at_fraction
 
 
 def _cfg(out, **kw):
-    base = dict(preset="debug", steps=100_000, seq_len=32, batch_size=2, save_every=100_000, log_every=1,
-                progress=False, lr=1e-3, warmup_steps=5)  # fmt: skip
+    base = dict(
+        preset="debug",
+        steps=100_000,
+        seq_len=32,
+        batch_size=2,
+        save_every=100_000,
+        log_every=1,
+        progress=False,
+        lr=1e-3,
+        warmup_steps=5,
+    )
     return TrainConfig(out=str(out), **{**base, **kw})
 
 

@@ -113,9 +113,13 @@ def test_every_command_defaults_to_auto():
     from gato.finetune.scaling import ScalingConfig
 
     parser = build_parser()
-    for argv in (["train", "--out", "o"], ["eval", "--checkpoint", "c", "--tasks", "t", "--out", "o"],
-                 ["finetune"], ["scaling", "--presets", "debug", "--tokens", "1", "--data", "d", "--out", "o"],
-                 ["demo"]):  # fmt: skip
+    for argv in (
+        ["train", "--out", "o"],
+        ["eval", "--checkpoint", "c", "--tasks", "t", "--out", "o"],
+        ["finetune"],
+        ["scaling", "--presets", "debug", "--tokens", "1", "--data", "d", "--out", "o"],
+        ["demo"],
+    ):
         assert parser.parse_args(argv).precision == "auto", argv[0]
     assert FinetuneConfig(checkpoint="c", task="t", data="d", episodes=1, out="o").precision == "auto"
     assert ScalingConfig(presets=["debug"], tokens=1, data=["d"], out="o").precision == "auto"

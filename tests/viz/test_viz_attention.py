@@ -67,8 +67,20 @@ def test_viz_attention_cli_writes_a_png(viz_checkpoint, vl_data, tmp_path, capsy
     from gato.cli import main
 
     out = tmp_path / "attn.png"
-    args = ["viz", "attention", "--checkpoint", str(viz_checkpoint), "--task", "vision/captions-synthetic",
-            "--data", str(vl_data), "--out", str(out), "--timesteps", "3"]  # fmt: skip
+    args = [
+        "viz",
+        "attention",
+        "--checkpoint",
+        str(viz_checkpoint),
+        "--task",
+        "vision/captions-synthetic",
+        "--data",
+        str(vl_data),
+        "--out",
+        str(out),
+        "--timesteps",
+        "3",
+    ]
     assert main(args) == 0
     assert out.stat().st_size > 10_000 and "3 timesteps x 2 heads, 4x4 patches" in capsys.readouterr().out
     args[args.index("--task") + 1] = "vision/nothing"

@@ -45,8 +45,21 @@ def test_viz_embeddings_cli(viz_checkpoint, vl_data, tmp_path, capsys, monkeypat
 
     write_dataset(tmp_path / "agent", "ftoy/Pick-v0", 6)
     out = tmp_path / "tsne.png"
-    args = ["viz", "embeddings", "--checkpoint", str(viz_checkpoint), "--data", str(vl_data), str(tmp_path / "agent"),
-            "--out", str(out), "--windows", "6", "--window", "32"]  # fmt: skip
+    args = [
+        "viz",
+        "embeddings",
+        "--checkpoint",
+        str(viz_checkpoint),
+        "--data",
+        str(vl_data),
+        str(tmp_path / "agent"),
+        "--out",
+        str(out),
+        "--windows",
+        "6",
+        "--window",
+        "32",
+    ]
     assert main(args) == 0
     pts = json.loads(out.with_suffix(".json").read_text())
     counts = Counter(p["task"] for p in pts["points"])

@@ -39,8 +39,12 @@ def test_chat_with_piped_stdin_replies_per_line_and_exits_on_eof(ckpt):
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
         [sys.executable, "-m", "gato.cli", "chat", "--checkpoint", str(ckpt), "--max-tokens", "6", "--seed", "0"],
-        input="hello there\n\nwhere is the red circle?\n", capture_output=True, text=True, timeout=120, env=env,
-    )  # fmt: skip
+        input="hello there\n\nwhere is the red circle?\n",
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr
     assert len(_replies(proc.stdout)) == 2  # the empty line is skipped; EOF ends the session
     assert "User: " not in proc.stdout  # no interactive prompt when stdin is a pipe
@@ -64,13 +68,30 @@ def test_caption_prints_one_line_per_image(ckpt, tmp_path, capsys):
     Image.fromarray(make_caption_examples(1, "heldout")[0].image).save(scene)
     odd = tmp_path / "odd.png"  # not square, not a multiple of 16: fitted like the training data
     Image.fromarray(np.random.default_rng(0).integers(0, 255, (50, 83, 3), dtype=np.uint8)).save(odd)
-    assert main(["caption", "--checkpoint", str(ckpt), str(scene), str(odd), "--temperature", "0",
-                 "--max-tokens", "6"]) == 0  # fmt: skip
+    assert (
+        main(["caption", "--checkpoint", str(ckpt), str(scene), str(odd), "--temperature", "0", "--max-tokens", "6"])
+        == 0
+    )
     lines = capsys.readouterr().out.strip().splitlines()
     assert [line.split("\t")[0] for line in lines] == [str(scene), str(odd)]
     assert all(len(line.split("\t")[1]) > 0 for line in lines)
-    assert main(["caption", "--checkpoint", str(ckpt), str(scene), "--question", "what colour is the circle?",
-                 "--max-tokens", "3", "--seed", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "caption",
+                "--checkpoint",
+                str(ckpt),
+                str(scene),
+                "--question",
+                "what colour is the circle?",
+                "--max-tokens",
+                "3",
+                "--seed",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert capsys.readouterr().out.startswith(f"{scene}\t")
     with pytest.raises(ValueError, match="missing.png: cannot read image"):
         main(["caption", "--checkpoint", str(ckpt), str(tmp_path / "missing.png")])
@@ -96,8 +117,24 @@ def test_demo_samples_sections(ckpt, tmp_path):
 def test_gato_eval_reports_vl_metrics(ckpt, tmp_path, capsys):
     build_synthetic_vl(tmp_path / "data", n_train=2, n_heldout=4)
     out = tmp_path / "eval"
-    assert main(["eval", "--checkpoint", str(ckpt), "--tasks", "vision/*", "--episodes", "1",
-                 "--data", str(tmp_path / "data"), "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "eval",
+                "--checkpoint",
+                str(ckpt),
+                "--tasks",
+                "vision/*",
+                "--episodes",
+                "1",
+                "--data",
+                str(tmp_path / "data"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     info = json.loads((out / "eval_info.json").read_text())
     assert set(info["vl"]) == {"vision/captions-synthetic", "vision/vqa-synthetic"}
     assert 0.0 <= info["vl"]["vision/captions-synthetic"]["cider_d"] and info["vl"]["vision/vqa-synthetic"]["n"] == 4

@@ -65,8 +65,9 @@ def test_cached_generation_equals_full_recompute_and_batching_is_invisible(sharp
     singles = [generate(sharp_model, [p], **kw)[0] for p in prompts]  # left padding in a batch changes nothing
     assert singles == cached
     sampled = generate(sharp_model, prompts, temperature=1.0, generators=row_generators(0, 4), **kw)
-    assert sampled == generate(sharp_model, prompts, temperature=1.0, generators=row_generators(0, 4),
-                               use_cache=False, **kw)  # fmt: skip
+    assert sampled == generate(
+        sharp_model, prompts, temperature=1.0, generators=row_generators(0, 4), use_cache=False, **kw
+    )
     assert sampled != cached
 
 
@@ -81,8 +82,15 @@ def test_sampling_is_restricted_to_the_text_range(model, vl_tok):
     logits = m(collate(prompts[:1], len(prompts[0]), train=False), logits="last").logits
     assert int(logits.argmax()) >= 1000  # unrestricted, the model would leave the tokenizer's range
     for temperature in (0.0, 1.0, 5.0):
-        out = generate(m, prompts, eos_id=vl_tok.eos_id, text_vocab=vl_tok.vocab_size, max_new_tokens=10,
-                       temperature=temperature, generators=row_generators(0, len(prompts)))  # fmt: skip
+        out = generate(
+            m,
+            prompts,
+            eos_id=vl_tok.eos_id,
+            text_vocab=vl_tok.vocab_size,
+            max_new_tokens=10,
+            temperature=temperature,
+            generators=row_generators(0, len(prompts)),
+        )
         ids = np.concatenate([np.asarray(g, np.int64) for g in out])
         assert len(ids) and ids.min() >= 0 and ids.max() < vl_tok.vocab_size
 
@@ -181,8 +189,14 @@ def test_unk_and_bos_are_never_generated(model, vl_tok):
     prompts = _prompts(vl_tok)
     kw = dict(eos_id=vl_tok.eos_id, text_vocab=vl_tok.vocab_size, max_new_tokens=10)
     assert vl_tok.unk_id in generate(m, prompts, **kw)[0]  # unbanned, the model emits it
-    out = generate(m, prompts, banned_ids=[vl_tok.unk_id, vl_tok.bos_id], temperature=2.0,
-                   generators=row_generators(0, len(prompts)), **kw)  # fmt: skip
+    out = generate(
+        m,
+        prompts,
+        banned_ids=[vl_tok.unk_id, vl_tok.bos_id],
+        temperature=2.0,
+        generators=row_generators(0, len(prompts)),
+        **kw,
+    )
     assert not {vl_tok.unk_id, vl_tok.bos_id} & set(np.concatenate([np.asarray(g) for g in out]).tolist())
     assert all("⁇" not in t for t in generate_text(Generator(m, vl_tok), prompts, temperature=2.0, seed=0))
     with pytest.raises(ValueError, match="exclude eos_id"):

@@ -14,8 +14,10 @@ from gato.vl.metrics import (
 )
 
 CANDS = ["a small red circle above a blue square", "a green circle"]
-REFS = [["a small red circle above a large blue square", "a large blue square below a small red circle"],
-        ["a green triangle"]]  # fmt: skip
+REFS = [
+    ["a small red circle above a large blue square", "a large blue square below a small red circle"],
+    ["a green triangle"],
+]
 
 
 def test_text_metrics_hand_values():

@@ -36,12 +36,18 @@ def run(args: argparse.Namespace) -> int:
     from gato.vl.generate import generate_text, load_generator
     from gato.vl.sequences import caption_prompt
 
-    require([
-        ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
-        ("--max-tokens", args.max_tokens, args.max_tokens >= 1, ">= 1"),
-        ("--image-size", args.image_size, args.image_size >= 16 and args.image_size % 16 == 0,
-         "a positive multiple of 16 (the patch size)"),
-    ])  # fmt: skip
+    require(
+        [
+            ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
+            ("--max-tokens", args.max_tokens, args.max_tokens >= 1, ">= 1"),
+            (
+                "--image-size",
+                args.image_size,
+                args.image_size >= 16 and args.image_size % 16 == 0,
+                "a positive multiple of 16 (the patch size)",
+            ),
+        ]
+    )
     images = []
     for path in args.images:
         try:

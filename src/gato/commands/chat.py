@@ -32,15 +32,29 @@ def run(args: argparse.Namespace) -> int:
     from gato.utils.checks import require
     from gato.vl.generate import AGENT, DEFAULT_PREAMBLE, Dialogue, load_generator
 
-    require([
-        ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
-        ("--max-context", args.max_context, args.max_context is None or args.max_context >= 2,
-         ">= 2 tokens (omit it for the training seq_len)"),
-    ])  # fmt: skip
+    require(
+        [
+            ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
+            (
+                "--max-context",
+                args.max_context,
+                args.max_context is None or args.max_context >= 2,
+                ">= 2 tokens (omit it for the training seq_len)",
+            ),
+        ]
+    )
     preamble = Path(args.prompt_file).read_text() if args.prompt_file else DEFAULT_PREAMBLE
     gen = load_generator(args.checkpoint, tokenizer=args.tokenizer, device=args.device, max_context=args.max_context)
-    require([("--max-tokens", args.max_tokens, 1 <= args.max_tokens < gen.max_context,
-              f"in [1, {gen.max_context}), the context")])  # fmt: skip
+    require(
+        [
+            (
+                "--max-tokens",
+                args.max_tokens,
+                1 <= args.max_tokens < gen.max_context,
+                f"in [1, {gen.max_context}), the context",
+            )
+        ]
+    )
     dialogue = Dialogue(gen, preamble, max_tokens=args.max_tokens, temperature=args.temperature, seed=args.seed)
     interactive = sys.stdin.isatty()
     if interactive:

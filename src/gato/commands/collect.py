@@ -12,6 +12,8 @@ HELP = "collect expert episodes: gato collect TASK... --episodes N --out DIR (re
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.commands._options import TaskModules
+
     parser.add_argument("tasks", nargs="+", help="task ids, 'DOMAIN/*' globs or 'all'")
     parser.add_argument("--episodes", type=int, required=True, help="episodes to store per task")
     parser.add_argument("--out", required=True, help="dataset directory (one sub-directory per task)")
@@ -25,29 +27,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="paper",
         help="how the 80%% expert-return threshold treats negative returns (gato.data.filter)",
     )
-    parser.add_argument(
-        "--tasks-module", nargs="+", default=[], metavar="MODULE",
-        help="your tasks: a module that calls gato.register_task, MODULE:FUNCTION returning tasks, or a .py file; "
-        "workers import it too (docs/byo_env.md)",
-    )  # fmt: skip
+    TaskModules.add_arguments(parser)
     parser.add_argument("--no-progress", action="store_true", help="no tqdm progress bars")
     parser.add_argument("--json", action="store_true", help="print the summaries as JSON after the table")
 
 
 def run(args: argparse.Namespace) -> int:
+    from gato.commands._options import TaskModules
     from gato.data.collect import collect, format_summaries
     from gato.utils.checks import require
 
-    require([
-        ("--episodes", args.episodes, args.episodes >= 1, ">= 1"),
-        ("--workers", args.workers, args.workers >= 1, ">= 1"),
-        ("--random-episodes", args.random_episodes, args.random_episodes >= 0, ">= 0"),
-        ("--shard-episodes", args.shard_episodes, args.shard_episodes >= 1, ">= 1"),
-    ])  # fmt: skip
-    if args.tasks_module:
-        from gato.data.registry import load_task_modules
-
-        load_task_modules(args.tasks_module)
+    require(
+        [
+            ("--episodes", args.episodes, args.episodes >= 1, ">= 1"),
+            ("--workers", args.workers, args.workers >= 1, ">= 1"),
+            ("--random-episodes", args.random_episodes, args.random_episodes >= 0, ">= 0"),
+            ("--shard-episodes", args.shard_episodes, args.shard_episodes >= 1, ">= 1"),
+        ]
+    )
+    TaskModules.load(args)
     try:
         summaries = collect(
             args.tasks,

@@ -16,13 +16,20 @@ HELP = "merge gato eval reports of one checkpoint (e.g. one run per domain) into
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dirs", nargs="+", help="directories written by gato eval --out")
     parser.add_argument("--out", required=True, help="output directory for the merged eval_info.json")
-    parser.add_argument("--markdown", action="store_true", help="also print, as Markdown, the per-domain table "
-                        "beside the published Gato and JAT scores and the per-task table")  # fmt: skip
-    parser.add_argument("--coverage", action="store_true",
-                        help="count, per domain, the registered tasks with an expert that the reports score "
-                        "(imports every domain's environments): eval_info.json gets `coverage` (registered, "
-                        "scored, missing task ids) and the table's tasks column reads "
-                        "'scored of registered'")  # fmt: skip
+    parser.add_argument(
+        "--markdown",
+        action="store_true",
+        help="also print, as Markdown, the per-domain table "
+        "beside the published Gato and JAT scores and the per-task table",
+    )
+    parser.add_argument(
+        "--coverage",
+        action="store_true",
+        help="count, per domain, the registered tasks with an expert that the reports score "
+        "(imports every domain's environments): eval_info.json gets `coverage` (registered, "
+        "scored, missing task ids) and the table's tasks column reads "
+        "'scored of registered'",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -111,11 +111,23 @@ def run(args: argparse.Namespace) -> int:
     if args.experts_command == "train":
         from gato.utils.checks import require
 
-        require([
-            ("--threads", args.threads, args.threads is None or args.threads >= 1, ">= 1 (omit it for torch's choice)"),
-            ("--eval-episodes", args.eval_episodes, args.eval_episodes >= 1, ">= 1"),
-            ("--budget-minutes", args.budget_minutes, args.budget_minutes is None or args.budget_minutes > 0, "> 0"),
-        ])  # fmt: skip
+        require(
+            [
+                (
+                    "--threads",
+                    args.threads,
+                    args.threads is None or args.threads >= 1,
+                    ">= 1 (omit it for torch's choice)",
+                ),
+                ("--eval-episodes", args.eval_episodes, args.eval_episodes >= 1, ">= 1"),
+                (
+                    "--budget-minutes",
+                    args.budget_minutes,
+                    args.budget_minutes is None or args.budget_minutes > 0,
+                    "> 0",
+                ),
+            ]
+        )
         if args.threads is not None:
             import torch
 

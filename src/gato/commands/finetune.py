@@ -23,46 +23,64 @@ NAME = "finetune"
 HELP = "few-shot fine-tuning on a held-out task (appendix E); 'plot' draws score vs demonstrations"
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def field_help() -> dict:
+    """Help and choices of :class:`gato.finetune.runner.FinetuneConfig`'s fields, which carry no metadata
+    themselves; types and defaults come from the dataclass (:mod:`gato.utils.config_cli`)."""
     from gato.utils.precision import PRECISIONS
     from gato.utils.seeds import EVAL_SEED_BASE
 
-    a = parser.add_argument
-    a("--checkpoint", help="pretrained checkpoint dir (model.safetensors) or a training run dir")
-    a("--task", help="task id to fine-tune on (held out from the checkpoint's pretraining)")
-    a("--data", help="dataset dir holding the task's episodes (the task dir or its parent)")
-    a("--episodes", type=int, help="few-shot subset size N: a level of the cascade 1000, 100, 10, 5, 3, 1")
-    a("--out", help="output dir: finetune_results.json, data/ (the subset), train/ (checkpoints)")
-    a("--steps", type=int, default=10_000, help="gradient steps (appendix E: 10,000)")
-    a("--eval-every", type=int, default=100, help="evaluate every K steps (appendix E: 100)")
-    a("--eval-episodes", type=int, default=10, help="rollouts averaged per evaluation (appendix E: 10)")
-    a("--eval-batch", type=int, default=None, help="environments stepped at once (default: min(16, eval episodes))")
-    a("--eval-seed", type=int, default=EVAL_SEED_BASE,
-      help=f"evaluation k uses episode seeds EVAL_SEED + k * E + i (default: {EVAL_SEED_BASE}, apart from the "
-           "collection seeds)")  # fmt: skip
-    a("--from-scratch", action="store_true", help="same architecture from random init (higher constant lr)")
-    a("--seed", type=int, default=0, help="cascade series (appendix E uses 3: 0, 1, 2) and training seed")
-    a("--batch-size", type=int, default=None, help="sequences per step (default: 64 on GPU, the preset's on CPU)")
-    a("--seq-len", type=int, default=None, help="tokens per sequence (default: the checkpoint's training length)")
-    a("--lr", type=float, default=None, help="constant Adam lr (default: 1e-5; scratch: the preset's pretraining lr)")
-    a("--max-context", type=int, default=None, help="evaluation context in tokens (default: --seq-len)")
-    a("--preselect", type=int, default=2000, help="best episodes by return kept before the cascade (appendix E)")
-    a("--window", type=int, default=5, help="moving-average window over evaluations (appendix E: 5)")
-    a("--tokenizer", default=None, help="SentencePiece model for text observations (default: the checkpoint's)")
-    a("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    a("--precision", default="auto", choices=PRECISIONS,
-      help="auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
-           "else fp32")  # fmt: skip
-    a("--allow-seen-task", action="store_true", help="skip the check that the checkpoint never trained on --task")
-    a("--num-threads", type=int, default=0, help="torch CPU threads (0: PyTorch's default)")
+    return {
+        "checkpoint": "pretrained checkpoint dir (model.safetensors) or a training run dir",
+        "task": "task id to fine-tune on (held out from the checkpoint's pretraining)",
+        "data": "dataset dir holding the task's episodes (the task dir or its parent)",
+        "episodes": "few-shot subset size N: a level of the cascade 1000, 100, 10, 5, 3, 1",
+        "out": "output dir: finetune_results.json, data/ (the subset), train/ (checkpoints)",
+        "steps": "gradient steps (appendix E: 10,000)",
+        "eval_every": "evaluate every K steps (appendix E: 100)",
+        "eval_episodes": "rollouts averaged per evaluation (appendix E: 10)",
+        "eval_batch": "environments stepped at once (default: min(16, eval episodes))",
+        "eval_seed": f"evaluation k uses episode seeds EVAL_SEED + k * E + i (default: {EVAL_SEED_BASE}, apart "
+        "from the collection seeds)",
+        "from_scratch": "same architecture from random init (higher constant lr)",
+        "seed": "cascade series (appendix E uses 3: 0, 1, 2) and training seed",
+        "batch_size": "sequences per step (default: 64 on GPU, the preset's on CPU)",
+        "seq_len": "tokens per sequence (default: the checkpoint's training length)",
+        "lr": "constant Adam lr (default: 1e-5; scratch: the preset's pretraining lr)",
+        "max_context": "evaluation context in tokens (default: --seq-len)",
+        "preselect": "best episodes by return kept before the cascade (appendix E)",
+        "window": "moving-average window over evaluations (appendix E: 5)",
+        "tokenizer": "SentencePiece model for text observations (default: the checkpoint's)",
+        "device": {"help": "torch device: auto (CUDA when available), cpu or cuda", "choices": ("auto", "cpu", "cuda")},
+        "precision": {
+            "help": "auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
+            "else fp32",
+            "choices": PRECISIONS,
+        },
+        "allow_seen_task": "skip the check that the checkpoint never trained on --task",
+        "num_threads": "torch CPU threads (0: PyTorch's default)",
+    }
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.commands._options import TaskModules
+    from gato.finetune.runner import FinetuneConfig
+    from gato.utils.config_cli import add_config_arguments
+
+    # not required by argparse: the plot and heldout-dirs actions need none of them (run() checks them)
+    add_config_arguments(parser, FinetuneConfig, field_help(), required=False)
+    TaskModules.add_arguments(parser)
     sub = parser.add_subparsers(dest="finetune_action", metavar="{plot,heldout-dirs}")
     p = sub.add_parser("plot", help="score vs number of demonstrations from finetune_results.json files")
     p.add_argument("results", nargs="+", help="finetune_results.json files or the run dirs holding them")
     p.add_argument("--out", dest="plot_out", metavar="PNG", required=True, help="PNG to write")
     h = sub.add_parser("heldout-dirs", help="print the pretraining task dirs with the held-out tasks removed")
     h.add_argument("--data", dest="heldout_data", nargs="+", required=True, help="dataset dirs (as gato train)")
-    h.add_argument("--heldout", nargs="+", default=None,
-                   help="held-out task ids or globs (default: gato.finetune.protocol.DEFAULT_HELDOUT)")  # fmt: skip
+    h.add_argument(
+        "--heldout",
+        nargs="+",
+        default=None,
+        help="held-out task ids or globs (default: gato.finetune.protocol.DEFAULT_HELDOUT)",
+    )
 
 
 def _plot(args) -> int:
@@ -79,32 +97,29 @@ def _plot(args) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gato.commands._options import TaskModules
+
     try:
         if args.finetune_action == "plot":
             return _plot(args)
         if args.finetune_action == "heldout-dirs":
             from gato.finetune.protocol import DEFAULT_HELDOUT, heldout_pretraining_dirs, unmatched_heldout
 
+            TaskModules.load(args)
             if args.heldout:  # a typo would silently leave the task in pretraining
                 unmatched_heldout(args.heldout_data, args.heldout)
             for d in heldout_pretraining_dirs(args.heldout_data, args.heldout or DEFAULT_HELDOUT):
                 print(d)
             return 0
-        missing = [f"--{k.replace('_', '-')}" for k in ("checkpoint", "task", "data", "episodes", "out")
-                   if getattr(args, k) is None]  # fmt: skip
+        from gato.finetune.runner import FinetuneConfig, run_finetune
+        from gato.utils.config_cli import config_from_args, missing_flags
+
+        missing = missing_flags(args, FinetuneConfig)
         if missing:
             print(f"gato finetune: error: the following arguments are required: {', '.join(missing)}", file=sys.stderr)
             return 2
-        from gato.finetune.runner import FinetuneConfig, run_finetune
-
-        cfg = FinetuneConfig(
-            checkpoint=args.checkpoint, task=args.task, data=args.data, episodes=args.episodes, out=args.out,
-            steps=args.steps, eval_every=args.eval_every, eval_episodes=args.eval_episodes, eval_batch=args.eval_batch,
-            eval_seed=args.eval_seed, from_scratch=args.from_scratch, seed=args.seed, batch_size=args.batch_size,
-            seq_len=args.seq_len, lr=args.lr, max_context=args.max_context, preselect=args.preselect,
-            window=args.window, tokenizer=args.tokenizer, device=args.device, precision=args.precision,
-            allow_seen_task=args.allow_seen_task, num_threads=args.num_threads,
-        )  # fmt: skip
+        TaskModules.load(args)
+        cfg = config_from_args(args, FinetuneConfig)
         res = run_finetune(cfg, log=lambda m: print(m, flush=True))
     except ValueError as e:
         print(f"gato finetune: error: {e}", file=sys.stderr)

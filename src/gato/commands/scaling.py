@@ -19,47 +19,49 @@ NAME = "scaling"
 HELP = "train several presets for the same tokens; loss and normalized score vs tokens (figure 8)"
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def field_help() -> dict:
+    """Help and choices of :class:`gato.finetune.scaling.ScalingConfig`'s fields, which carry no metadata
+    themselves; types and defaults come from the dataclass (:mod:`gato.utils.config_cli`)."""
     from gato.utils.precision import PRECISIONS
     from gato.utils.seeds import EVAL_SEED_BASE
 
-    a = parser.add_argument
-    a("--presets", nargs="+", required=True, help="model presets, e.g. tiny small (or gato-79m gato-364m gato-1.18b)")
-    a("--tokens", type=int, required=True, help="training tokens per preset (steps = tokens / (batch x seq_len))")
-    a("--data", nargs="+", required=True, help="dataset dirs for the training sampler (as gato train --data)")
-    a("--out", required=True, help="output dir: one run dir per preset, scaling.json, scaling.png")
-    a("--batch-size", type=int, default=None, help="global batch in sequences (default: each preset's)")
-    a("--seq-len", type=int, default=None, help="sequence length, shared by all presets (default: the presets')")
-    a("--eval-points", type=int, default=4, help="checkpoints evaluated per preset (evenly spaced)")
-    a(
-        "--eval-tasks",
-        nargs="*",
-        default=[],
-        help="agent task ids / globs to score (default: every agent task in --data)",
-    )
-    a("--eval-episodes", type=int, default=5, help="rollouts per task per checkpoint")
-    a("--eval-batch", type=int, default=16, help="environments stepped at once")
-    a("--seed", type=int, default=0,
-      help=f"training seed; evaluation episode i uses env seed {EVAL_SEED_BASE} + SEED + i (apart from the "
-           "collection seeds)")  # fmt: skip
-    a("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    a("--precision", default="auto", choices=PRECISIONS,
-      help="auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
-           "else fp32")  # fmt: skip
-    a("--tokenizer", default=None, help="SentencePiece model for text data (default: trained by the sampler)")
-    a("--num-threads", type=int, default=0, help="torch CPU threads per process (0: PyTorch's default)")
-    a("--progress", action=argparse.BooleanOptionalAction, default=True, help="tqdm progress bars")
+    return {
+        "presets": "model presets, e.g. tiny small (or gato-79m gato-364m gato-1.18b)",
+        "tokens": "training tokens per preset (steps = tokens / (batch x seq_len))",
+        "data": "dataset dirs for the training sampler (as gato train --data)",
+        "out": "output dir: one run dir per preset, scaling.json, scaling.png",
+        "batch_size": "global batch in sequences (default: each preset's)",
+        "seq_len": "sequence length, shared by all presets (default: the presets')",
+        "eval_points": "checkpoints evaluated per preset (evenly spaced)",
+        "eval_tasks": {"help": "agent task ids / globs to score (default: every agent task in --data)", "nargs": "*"},
+        "eval_episodes": "rollouts per task per checkpoint",
+        "eval_batch": "environments stepped at once",
+        "seed": f"training seed; evaluation episode i uses env seed {EVAL_SEED_BASE} + SEED + i (apart from the "
+        "collection seeds)",
+        "device": {"help": "torch device: auto (CUDA when available), cpu or cuda", "choices": ("auto", "cpu", "cuda")},
+        "precision": {
+            "help": "auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
+            "else fp32",
+            "choices": PRECISIONS,
+        },
+        "tokenizer": "SentencePiece model for text data (default: trained by the sampler)",
+        "num_threads": "torch CPU threads per process (0: PyTorch's default)",
+        "progress": {"help": "tqdm progress bars", "negatable": True},
+    }
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.finetune.scaling import ScalingConfig
+    from gato.utils.config_cli import add_config_arguments
+
+    add_config_arguments(parser, ScalingConfig, field_help())
 
 
 def run(args: argparse.Namespace) -> int:
     from gato.finetune.scaling import ScalingConfig, run_scaling
+    from gato.utils.config_cli import config_from_args
 
-    cfg = ScalingConfig(
-        presets=args.presets, tokens=args.tokens, data=args.data, out=args.out, batch_size=args.batch_size,
-        seq_len=args.seq_len, eval_points=args.eval_points, eval_tasks=args.eval_tasks,
-        eval_episodes=args.eval_episodes, eval_batch=args.eval_batch, seed=args.seed, device=args.device,
-        precision=args.precision, tokenizer=args.tokenizer, num_threads=args.num_threads, progress=args.progress,
-    )  # fmt: skip
+    cfg = config_from_args(args, ScalingConfig)
     try:
         summary = run_scaling(cfg, log=lambda m: print(m, flush=True))
     except ValueError as e:

@@ -11,16 +11,24 @@ HELP = "list registered tasks: id, domain, expert availability, max steps, notes
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from gato.commands._options import TaskModules
+
     parser.add_argument("patterns", nargs="*", default=["all"], help="'all' (default), 'DOMAIN/*' or task ids")
     parser.add_argument("--json", action="store_true", help="print one JSON list instead of a table")
-    parser.add_argument("--tokens", action="store_true",
-                        help="also build each env and report Gato tokens per timestep (text excluded) and how many "
-                        "whole timesteps fit in a 1024-token context")  # fmt: skip
+    parser.add_argument(
+        "--tokens",
+        action="store_true",
+        help="also build each env and report Gato tokens per timestep (text excluded) and how many "
+        "whole timesteps fit in a 1024-token context",
+    )
+    TaskModules.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from gato.commands._options import TaskModules
     from gato.data import registry
 
+    TaskModules.load(args)
     rows, failed = [], []
     patterns = list(args.patterns)
     if patterns == ["all"]:  # per domain, so one broken domain does not hide the others (it is still reported)

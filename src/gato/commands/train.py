@@ -2,6 +2,7 @@
 
 Single process: ``gato train --preset tiny --data DATA/* --out runs/tiny --steps 2000``.
 Data parallel: ``torchrun --nproc-per-node N -m gato.cli train ...`` (gloo on CPU, NCCL on GPU).
+The flags are :class:`gato.train.config.TrainConfig`'s fields (:mod:`gato.utils.config_cli`).
 """
 
 from __future__ import annotations
@@ -15,17 +16,19 @@ HELP = "train a Gato model (pretraining, --finetune, --resume); checkpoints load
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from gato.train.config import add_arguments as add_config_arguments
+    from gato.train.config import TrainConfig
+    from gato.utils.config_cli import add_config_arguments
 
-    add_config_arguments(parser)
+    add_config_arguments(parser, TrainConfig)
 
 
 def run(args: argparse.Namespace) -> int:
-    from gato.train.config import from_args
+    from gato.train.config import TrainConfig
     from gato.train.loop import train
+    from gato.utils.config_cli import config_from_args
 
     try:
-        cfg = from_args(args)
+        cfg = config_from_args(args, TrainConfig)
         if cfg.tasks_module:
             from gato.data.registry import load_task_modules
 

@@ -80,15 +80,20 @@ def _attention(args) -> int:
 def _embeddings(args) -> int:
     from gato.viz.embeddings import load_tasks, plot_embeddings, project_2d, task_embeddings
 
-    require([("--windows", args.windows, args.windows >= 1, ">= 1"),
-             ("--window", args.window, args.window >= 2, ">= 2 tokens")])  # fmt: skip
+    require(
+        [
+            ("--windows", args.windows, args.windows >= 1, ">= 1"),
+            ("--window", args.window, args.window >= 2, ">= 2 tokens"),
+        ]
+    )
     pre = _load(args)
     ckpt, model = pre.path, pre.model
     if args.window > pre.seq_len:
         raise ValueError(f"--window {args.window}: must be <= {pre.seq_len}, the sequence length {ckpt} was trained on")
     tasks = load_tasks(args.data, pre.tokenizer)
-    x, ids, doms = task_embeddings(model, tasks, windows=args.windows, window=args.window, layer=args.layer,
-                                   seed=args.seed)  # fmt: skip
+    x, ids, doms = task_embeddings(
+        model, tasks, windows=args.windows, window=args.window, layer=args.layer, seed=args.seed
+    )
     pts = project_2d(x, seed=args.seed)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,26 +1,27 @@
-"""Episode worker processes with a per-episode wall-clock limit (used by :mod:`gato.data.collect`).
+"""Collection workers: expert and random episodes in processes, with a per-episode wall-clock limit (§3.1).
 
 Experts can hang where they cannot be interrupted from inside (BabyAI's bot loops inside ``replan()`` on
 some ``UnlockToUnlock`` seeds), so every episode runs in a worker process started with ``spawn``; the
 parent kills a worker whose episode exceeds :attr:`Task.episode_timeout_s`, records the failure and starts
-a replacement. Workers receive task ids, not :class:`Task` objects (their factories are closures), and
-rebuild tasks through :mod:`gato.data.registry` (extra providers travel in ``GATO_TASK_PROVIDERS``).
-Preparing a task (importing its domain, building the env) has its own generous limit.
+a replacement. The episodes are those of evaluation: the loop and seeding rule of :mod:`gato.envs.rollout`
+(:func:`~gato.envs.rollout.play_episode` with its transitions), in an :class:`~gato.envs.rollout.EnvGroup`,
+scheduled by :class:`gato.utils.processes.Scheduler`. Workers receive task ids, not :class:`Task` objects
+(their factories are closures), and rebuild tasks through :mod:`gato.data.registry` (extra providers travel
+in ``GATO_TASK_PROVIDERS``). Preparing a task (importing its domain, building the env) has its own generous
+limit.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-import time
-import traceback
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from multiprocessing.connection import wait
 
 import numpy as np
 
-from gato.utils.processes import init_worker, messages, start_worker, stop_worker
+from gato.envs.rollout import EnvGroup, EpisodeRecord, play_episode
+from gato.utils.processes import ProcessPool, Scheduler, init_worker, serve
 
 STARTUP_TIMEOUT_S = 600.0
 
@@ -45,54 +46,41 @@ def _stack(values: list, space):
     return arr
 
 
-def run_episode(task, env, job: Job):
-    """One episode of ``job.policy`` on ``env`` reset with ``job.seed``; returns a :class:`~gato.data.store.Episode`.
-
-    Success is "``info[task.success_key]`` truthy at any step" (Meta-World keeps stepping after success).
-    An episode that reaches ``task.max_episode_steps`` without ending is marked truncated.
-    """
+def to_episode(env, rec: EpisodeRecord, index: int):
+    """The stored :class:`~gato.data.store.Episode` of a recorded episode: every observation (the final one
+    too) and action, flattened by key and stacked along time."""
     from gato.data.spaces import flat_spaces
     from gato.data.store import Episode
     from gato.tokenizers.spec import flatten_dict
 
-    obs, info = env.reset(seed=job.seed)
-    expert = None
-    if job.policy == "expert":
-        if task.make_expert is None:
-            raise ValueError(f"task {task.id!r} has no expert")
-        expert = task.make_expert()
-        expert.reset(env, obs, info)
-    elif job.policy == "random":
-        env.action_space.seed(job.seed)
-    else:
-        raise ValueError(f"unknown policy {job.policy!r}")
-    observations, actions, rewards = [obs], [], []
-    terminated = truncated = success = False
-    for _ in range(task.max_episode_steps):
-        action = expert.act(obs) if expert is not None else env.action_space.sample()
-        obs, reward, terminated, truncated, info = env.step(action)
-        observations.append(obs)
-        actions.append(action)
-        rewards.append(float(reward))
-        if task.success_key is not None and info.get(task.success_key):
-            success = True
-        if terminated or truncated:
-            break
-    else:
-        truncated = True
     obs_spaces, act_spaces = flat_spaces(env.observation_space), flat_spaces(env.action_space)
-    flat_obs = [flatten_dict(o) for o in observations]
-    flat_act = [flatten_dict(a) for a in actions]
+    flat_obs = [flatten_dict(o) for o in rec.observations]
+    flat_act = [flatten_dict(a) for a in rec.actions]
     return Episode(
         observations={k: _stack([o[k] for o in flat_obs], s) for k, s in obs_spaces.items()},
         actions={k: _stack([a[k] for a in flat_act], s) for k, s in act_spaces.items()},
-        rewards=np.asarray(rewards, np.float64),
-        terminated=bool(terminated),
-        truncated=bool(truncated),
-        index=job.index,
-        seed=job.seed,
-        success=success if task.success_key is not None else None,
+        rewards=np.asarray(rec.rewards, np.float64),
+        terminated=rec.terminated,
+        truncated=rec.truncated,
+        index=index,
+        seed=rec.seed,
+        success=rec.success,
     )
+
+
+def run_episode(task, env, job: Job):
+    """One episode of ``job.policy`` on ``env`` from ``job.seed`` (:func:`~gato.envs.rollout.play_episode`,
+    at most ``task.max_episode_steps`` steps); returns its :class:`~gato.data.store.Episode`."""
+    return to_episode(env, play_episode(task, env, job.seed, job.policy, record=True), job.index)
+
+
+class _CollectionGroup(EnvGroup):
+    """An :class:`EnvGroup` that also answers ``("episode", slot, task_id, job)`` with :func:`run_episode`
+    (the conversion to an ``Episode`` happens here, in the worker, not in the parent)."""
+
+    def _episode(self, slot: int, task_id: str, job: Job):
+        task, env, _ = self.env(slot, task_id)
+        return run_episode(task, env, job)
 
 
 def _worker_main(conn) -> None:
@@ -101,56 +89,21 @@ def _worker_main(conn) -> None:
     # where extra intra-op threads only contend (measured: 300 Breakout steps 5.3 s on 1 thread, 39.6 s on 2
     # while another job ran). Set before anything imports torch; an explicit OMP_NUM_THREADS wins.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from gato.data.registry import get_task
-
-    task = env = None
-    for msg in messages(conn):
-        if msg[0] == "task":
-            try:
-                if env is not None:
-                    env.close()
-                task = get_task(msg[1])
-                env = task.make_env()
-                conn.send(("ready",))
-            except Exception:  # noqa: BLE001 - reported to the parent
-                conn.send(("startup_error", traceback.format_exc()))
-        elif msg[0] == "episode":
-            try:
-                conn.send(("done", run_episode(task, env, msg[1])))
-            except Exception as e:  # noqa: BLE001 - recorded as a failed episode
-                conn.send(("error", f"{type(e).__name__}: {e}", traceback.format_exc(limit=-8)))
-                try:  # the env may be left in a broken state
-                    env.close()
-                    env = task.make_env()
-                except Exception:  # noqa: BLE001 - next episode will report it
-                    pass
+    serve(conn, _CollectionGroup())
 
 
 class TaskStartupError(RuntimeError):
     """A worker could not build the task (its domain import or env factory failed)."""
 
 
-class _Worker:
-    def __init__(self, ctx):
-        self.proc, self.conn = start_worker(ctx, _worker_main)
-        self.task_id: str | None = None
-        self.state = "new"  # new | starting | idle | busy
-        self.job: Job | None = None
-        self.deadline = float("inf")
-
-    def kill(self) -> None:
-        stop_worker(self.proc, self.conn)
-
-
 class WorkerPool:
-    """``num_workers`` spawned worker processes, reused across tasks."""
+    """``num_workers`` spawned worker processes, reused across tasks (a worker keeps its task's env)."""
 
     def __init__(self, num_workers: int = 1, start_method: str = "spawn"):
         if num_workers < 1:
             raise ValueError(f"num_workers must be >= 1, got {num_workers}")
-        self.ctx = mp.get_context(start_method)
-        self.num_workers = num_workers
-        self.workers: list[_Worker] = []  # started by the first run()
+        self.num_workers, self.start_method = num_workers, start_method
+        self.scheduler: Scheduler | None = None  # its processes start with the first run()
 
     def run(
         self,
@@ -164,8 +117,9 @@ class WorkerPool:
         ``on_done(job, episode)``; ``on_fail(job, kind, message, traceback)`` with kind ``timeout``,
         ``error`` or ``died``. Raises :class:`TaskStartupError` if a worker cannot build the task.
         """
-        if not self.workers:
-            self.workers = [_Worker(self.ctx) for _ in range(self.num_workers)]
+        if self.scheduler is None:
+            pool = ProcessPool(_worker_main, self.num_workers, start_method=self.start_method, name="gato-collect")
+            self.scheduler = Scheduler(pool, STARTUP_TIMEOUT_S)
         try:
             self._loop(task, next_job, on_done, on_fail)
         except BaseException:  # startup error, interrupt: no worker may deliver a stale job to the next run
@@ -173,68 +127,45 @@ class WorkerPool:
             raise
 
     def _loop(self, task, next_job, on_done, on_fail) -> None:
+        sched, again = self.scheduler, deque()
         while True:
-            now = time.monotonic()
-            for w in self.workers:
-                if w.task_id != task.id and w.state in ("new", "idle"):
-                    w.conn.send(("task", task.id))
-                    w.task_id, w.state, w.deadline = task.id, "starting", now + STARTUP_TIMEOUT_S
-            no_more = False
-            for w in self.workers:
-                if w.state == "idle":
-                    job = next_job()
-                    if job is None:
-                        no_more = True
-                        break
-                    w.conn.send(("episode", job))
-                    w.job, w.state, w.deadline = job, "busy", now + task.episode_timeout_s
-            active = [w for w in self.workers if w.state in ("starting", "busy")]
-            if no_more and not any(w.state == "busy" for w in active):
+            exhausted = False
+            for s in sched.free():
+                job = again.popleft() if again else next_job()
+                if job is None:
+                    exhausted = True
+                    break
+                sched.start(s, job, (task.id, False), "episode", task.id, job, limit_s=task.episode_timeout_s)
+            if exhausted and not sched.held:
                 return
-            ready = wait([w.conn for w in active], timeout=max(0.0, min(w.deadline for w in active) - now))
-            for w in active:
-                if w.conn in ready:
-                    self._receive(w, on_done, on_fail)
-                elif time.monotonic() > w.deadline:
-                    if w.state == "starting":
-                        raise TaskStartupError(f"worker took over {STARTUP_TIMEOUT_S:.0f}s to build task {task.id!r}")
-                    job = w.job
-                    self._replace(w)
-                    on_fail(job, "timeout", f"episode exceeded episode_timeout_s={task.episode_timeout_s}s", "")
-
-    def _receive(self, w: _Worker, on_done, on_fail) -> None:
-        try:
-            msg = w.conn.recv()
-        except (EOFError, OSError):
-            code = w.proc.exitcode
-            job, state = w.job, w.state
-            self._replace(w)
-            if state == "starting":
-                raise TaskStartupError(f"worker died (exit code {code}) while building task {w.task_id!r}") from None
-            on_fail(job, "died", f"worker process died (exit code {code})", "")
-            return
-        if msg[0] == "ready":
-            w.state = "idle"
-        elif msg[0] == "startup_error":
-            raise TaskStartupError(f"worker could not build task {w.task_id!r}:\n{msg[1]}")
-        else:
-            job, w.job, w.state = w.job, None, "idle"
-            if msg[0] == "done":
-                on_done(job, msg[1])
-            else:
-                on_fail(job, "error", msg[1], msg[2])
-
-    def _replace(self, w: _Worker) -> None:
-        w.kill()
-        self.workers[self.workers.index(w)] = _Worker(self.ctx)
+            for ev in sched.wait():
+                if ev.phase == "prepare" and ev.status != "lost":
+                    raise _startup_error(task, ev)
+                if ev.status == "ok":
+                    sched.release(ev.slot)
+                    on_done(ev.job, ev.payload)
+                elif ev.status == "lost":  # its worker was restarted for another slot's episode
+                    again.append(ev.job)
+                elif ev.status == "timeout":
+                    on_fail(ev.job, "timeout", f"episode exceeded episode_timeout_s={task.episode_timeout_s}s", "")
+                else:
+                    on_fail(ev.job, ev.status, ev.message, ev.traceback)
 
     def close(self) -> None:
-        for w in self.workers:
-            stop_worker(w.proc, w.conn, ("stop",) if w.state in ("new", "idle") else None)
-        self.workers = []
+        if self.scheduler is not None:
+            self.scheduler.pool.close()
+        self.scheduler = None
 
     def __enter__(self) -> WorkerPool:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _startup_error(task, ev) -> TaskStartupError:
+    if ev.status == "timeout":
+        return TaskStartupError(f"worker took over {STARTUP_TIMEOUT_S:.0f}s to build task {task.id!r}")
+    if ev.status == "died":
+        return TaskStartupError(f"{ev.message} while building task {task.id!r}")
+    return TaskStartupError(f"worker could not build task {task.id!r}:\n{ev.traceback}")

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gato.cli import main as gato
+from gato.utils.config_cli import option
+from gato.utils.precision import PRECISIONS
 from gato.utils.seeds import EVAL_SEED_BASE
 
 DEFAULT_TASKS = (
@@ -35,27 +37,33 @@ DEFAULT_TASKS = (
 
 @dataclass
 class DemoConfig:
-    out: str = "demo"
-    """output directory: data/, run/, eval/ and report.md"""
-    minutes: float = 30.0
-    """wall-clock budget after install; stages are scaled to fit"""
-    preset: str = "tiny"
-    """model preset to train"""
-    tasks: tuple[str, ...] = DEFAULT_TASKS
-    """control tasks of the suite (text and captions are added by the vision-language stage)"""
-    episodes: int = 0
-    """expert episodes collected per task (0: scaled to the budget); BabyAI tasks get 10 times as many"""
-    eval_episodes: int = 0
-    """evaluation episodes per task (0: scaled to the budget)"""
-    text_sources: str = "shakespeare,python-docs,python-code"
-    """text corpora of the vision-language stage (see gato.vl.corpus)"""
-    seed: int = 0
-    """seed of collection, training and evaluation"""
-    precision: str = "auto"
-    """--precision of training and evaluation (auto: bf16 where the hardware runs it natively, else fp32)"""
-    fresh: bool = False
-    """delete a previous demo directory first (otherwise collection and training resume)"""
-    timings: dict = field(default_factory=dict)
+    """Options of ``gato demo``."""
+
+    out: str = option("demo", "output directory: data/, run/, eval/ and report.md")
+    minutes: float = option(30.0, "wall-clock budget after install; stages are scaled to fit")
+    preset: str = option("tiny", "model preset to train")
+    tasks: tuple[str, ...] = option(
+        DEFAULT_TASKS,
+        "control tasks of the suite; text and captions are added by the vision-language stage (default: the "
+        "built-in suite, gato.demo.pipeline.DEFAULT_TASKS)",
+    )
+    episodes: int = option(
+        0, "expert episodes collected per task (0: scaled to the budget); BabyAI tasks get 10 times as many"
+    )
+    eval_episodes: int = option(0, "evaluation episodes per task (0: scaled to the budget)")
+    text_sources: str = option(
+        "shakespeare,python-docs,python-code", "text corpora of the vision-language stage (see gato.vl.corpus)"
+    )
+    seed: int = option(0, "seed of collection, training and evaluation")
+    precision: str = option(
+        "auto",
+        "precision of training and evaluation (their --precision): auto (default) is bf16 where the hardware runs "
+        "it natively, else fp32",
+        choices=PRECISIONS,
+    )
+    fresh: bool = option(False, "delete a previous demo directory first (otherwise collection and training resume)")
+    timings: dict = field(default_factory=dict, metadata={"cli": False})
+    """seconds per stage, filled by the run for the report"""
 
 
 class Stage:
@@ -102,13 +110,15 @@ def validate(cfg: DemoConfig) -> None:
     from gato.utils.precision import PRECISIONS
     from gato.vl.corpus import parse_sources
 
-    require([
-        ("--minutes", cfg.minutes, cfg.minutes > 0, "> 0"),
-        ("--preset", cfg.preset, cfg.preset in PRESET_DEFAULTS, f"one of {', '.join(PRESET_DEFAULTS)}"),
-        ("--episodes", cfg.episodes, cfg.episodes >= 0, ">= 0 (0: scaled to the budget)"),
-        ("--eval-episodes", cfg.eval_episodes, cfg.eval_episodes >= 0, ">= 0 (0: scaled to the budget)"),
-        ("--precision", cfg.precision, cfg.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
-    ])  # fmt: skip
+    require(
+        [
+            ("--minutes", cfg.minutes, cfg.minutes > 0, "> 0"),
+            ("--preset", cfg.preset, cfg.preset in PRESET_DEFAULTS, f"one of {', '.join(PRESET_DEFAULTS)}"),
+            ("--episodes", cfg.episodes, cfg.episodes >= 0, ">= 0 (0: scaled to the budget)"),
+            ("--eval-episodes", cfg.eval_episodes, cfg.eval_episodes >= 0, ">= 0 (0: scaled to the budget)"),
+            ("--precision", cfg.precision, cfg.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
+        ]
+    )
     parse_sources(cfg.text_sources)
     resolve_patterns(list(cfg.tasks))  # names a pattern that matches no task
     out = Path(cfg.out)
@@ -131,8 +141,10 @@ def run_demo(cfg: DemoConfig) -> Path:
     if (train_prec, train_why) == (eval_prec, eval_why):
         print(f"demo: {precision_line(train_prec, train_why)}", flush=True)
     else:
-        print(f"demo: training {precision_line(train_prec, train_why)}; evaluation "
-              f"{precision_line(eval_prec, eval_why)}", flush=True)  # fmt: skip
+        print(
+            f"demo: training {precision_line(train_prec, train_why)}; evaluation {precision_line(eval_prec, eval_why)}",
+            flush=True,
+        )
     out = Path(cfg.out)
     if cfg.fresh and out.exists():
         shutil.rmtree(out)
@@ -163,17 +175,46 @@ def run_demo(cfg: DemoConfig) -> Path:
     tokenizer = data / "tokenizer" / "tokenizer.model"
     # 512-token windows hold three BabyAI timesteps (~157 tokens each) and cost less attention than 1024; text and
     # vision weigh half a control domain, since the demo's scores are the control tasks'
-    common = ["--preset", cfg.preset, "--data", str(data), "--seed", str(cfg.seed), "--tokenizer", str(tokenizer),
-              "--log-every", "5", "--num-threads", "2", "--precision", cfg.precision, "--seq-len", str(DEMO_SEQ_LEN),
-              "--domain-weights", "text=0.5", "vision=0.5"]  # fmt: skip
+    common = [
+        "--preset",
+        cfg.preset,
+        "--data",
+        str(data),
+        "--seed",
+        str(cfg.seed),
+        "--tokenizer",
+        str(tokenizer),
+        "--log-every",
+        "5",
+        "--num-threads",
+        "2",
+        "--precision",
+        cfg.precision,
+        "--seq-len",
+        str(DEMO_SEQ_LEN),
+        "--domain-weights",
+        "text=0.5",
+        "vision=0.5",
+    ]
 
     train_s = max(30.0, TRAIN_SHARE * (budget_s - (time.perf_counter() - t_start)))
     # The time schedule (gato train --schedule time) spans the cosine over the training minutes, so the run
     # ends at its learning-rate floor whatever this machine's step time turns out to be; nothing is planned
     # from a timed sample. The first call stops half-way and the second resumes it (the clock continues), so
     # every demo also proves resumption, and a demo run again after a crash continues towards the same end.
-    timed = ["--out", str(run), "--steps", str(10**7), "--schedule", "time", "--max-minutes", f"{train_s / 60:.3f}",
-             "--save-every", "100", "--resume"]  # fmt: skip
+    timed = [
+        "--out",
+        str(run),
+        "--steps",
+        str(10**7),
+        "--schedule",
+        "time",
+        "--max-minutes",
+        f"{train_s / 60:.3f}",
+        "--save-every",
+        "100",
+        "--resume",
+    ]
     with Stage(cfg, "train (first half)"):
         argv = ["train", *common, *timed, "--stop-after-minutes", f"{train_s / 120:.3f}"]
         _check(gato(argv), "training")
@@ -186,10 +227,32 @@ def run_demo(cfg: DemoConfig) -> Path:
         # (gato eval would refuse it), and this evaluation takes minutes, so there is nothing worth resuming
         shutil.rmtree(ev, ignore_errors=True)
         # seeds EVAL_SEED_BASE + seed + i, apart from collection's seed + i (gato.utils.seeds)
-        _check(gato(["eval", "--checkpoint", str(run), "--tasks", *cfg.tasks, "--episodes", str(eval_episodes),
-                     "--data", str(data), "--out", str(ev), "--batch", str(batch), "--envs-per-worker", "4",
-                     "--seed", str(EVAL_SEED_BASE + cfg.seed), "--precision", cfg.precision]),
-               "evaluation")  # fmt: skip
+        _check(
+            gato(
+                [
+                    "eval",
+                    "--checkpoint",
+                    str(run),
+                    "--tasks",
+                    *cfg.tasks,
+                    "--episodes",
+                    str(eval_episodes),
+                    "--data",
+                    str(data),
+                    "--out",
+                    str(ev),
+                    "--batch",
+                    str(batch),
+                    "--envs-per-worker",
+                    "4",
+                    "--seed",
+                    str(EVAL_SEED_BASE + cfg.seed),
+                    "--precision",
+                    cfg.precision,
+                ]
+            ),
+            "evaluation",
+        )
     with Stage(cfg, "vision-language samples"):
         from gato.vl.samples import demo_samples
 

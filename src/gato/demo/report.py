@@ -41,8 +41,10 @@ def write_report(out: Path, cfg, *, train_minutes: float, metrics: list[dict], s
     if curve:
         lines += ["", "## Training", "", "![training loss](training_loss.png)"]
         last = metrics[-1]
-        lines += ["", f"Final logged loss {last['loss']:.3f} at step {last['step']}; "
-                  f"{last.get('tokens_per_s', 0):.0f} tokens/s."]  # fmt: skip
+        lines += [
+            "",
+            f"Final logged loss {last['loss']:.3f} at step {last['step']}; {last.get('tokens_per_s', 0):.0f} tokens/s.",
+        ]
     lines += ["", "## Vision and language samples", ""]
     for section, items in samples.items():
         lines += [f"### {section}", ""]

@@ -30,8 +30,15 @@ from gato.envs.base import Task
 DOMAIN = "atari"
 
 ATARI_GAMES: tuple[str, ...] = (
-    "Breakout", "Freeway", "KungFuMaster", "Krull", "Qbert", "Amidar", "Enduro", "SpaceInvaders",
-)  # fmt: skip
+    "Breakout",
+    "Freeway",
+    "KungFuMaster",
+    "Krull",
+    "Qbert",
+    "Amidar",
+    "Enduro",
+    "SpaceInvaders",
+)
 """Games registered: ones where PPO makes measurable progress within ~10^5 agent steps (Kaiser et al. 2020,
 table 1, PPO at 100k steps), which is what a CPU budget of minutes affords. RoadRunner was tried and dropped:
 after 102k steps (9 min) its expert scored 0.0 against random's 20.0."""

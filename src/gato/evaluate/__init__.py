@@ -1,22 +1,25 @@
 """Deployment and evaluation (paper §2.4, §4.1, appendix G): the prompted policy with a KV cache, batched
-rollouts in isolated workers (processes or Ray actors), expert-normalized scores and figure 5."""
+rollouts in isolated workers (processes or Ray actors), expert-normalized scores and figure 5.
 
-from gato.evaluate.policy import BatchedPolicy, GatoPolicy, TaskContext
-from gato.evaluate.report import bootstrap_ci, iqm, normalized_score, threshold_counts
-from gato.evaluate.runner import EpisodeResult, EvalTask, evaluate_policy, run_rollouts
-from gato.evaluate.sampling import sample_restricted
+Names are resolved lazily: :mod:`gato.evaluate.config` (and so ``gato eval --help``) never imports torch.
+"""
 
-__all__ = [
-    "BatchedPolicy",
-    "EpisodeResult",
-    "EvalTask",
-    "GatoPolicy",
-    "TaskContext",
-    "bootstrap_ci",
-    "evaluate_policy",
-    "iqm",
-    "normalized_score",
-    "run_rollouts",
-    "sample_restricted",
-    "threshold_counts",
-]
+from gato.utils.lazy import lazy_exports
+
+_EXPORTS = {
+    "BatchedPolicy": "gato.evaluate.policy",
+    "GatoPolicy": "gato.evaluate.policy",
+    "TaskContext": "gato.evaluate.policy",
+    "bootstrap_ci": "gato.evaluate.report",
+    "iqm": "gato.evaluate.report",
+    "normalized_score": "gato.evaluate.report",
+    "threshold_counts": "gato.evaluate.report",
+    "EpisodeResult": "gato.evaluate.runner",
+    "EvalTask": "gato.evaluate.runner",
+    "evaluate_policy": "gato.evaluate.runner",
+    "run_rollouts": "gato.evaluate.runner",
+    "sample_restricted": "gato.inference.sampling",
+}
+__all__ = sorted(_EXPORTS)
+
+__getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -8,7 +8,7 @@ training (appendix B). :meth:`BatchedPolicy.step` reads top to bottom:
    whose window would overflow drops its oldest timesteps and is re-prefilled;
 3. append the observation tokens to the cache: one forward over each row's chunk, whose last logits give
    the first action token (with parallel sampling, all of them);
-4. sample the action tokens, each restricted to its dimension's id range (:mod:`gato.evaluate.sampling`;
+4. sample the action tokens, each restricted to its dimension's id range (:mod:`gato.inference.sampling`;
    logits are computed for action ids only): one at a time, each fed back through a one-token forward (§2.4),
    or all at once (appendix G);
 5. decode them (:meth:`TimestepSpec.decode_action`) and append them to the row's window.
@@ -48,8 +48,8 @@ from gato.evaluate.context import (
     stack_trees,
     tokenize_observations,
 )
-from gato.evaluate.sampling import DECODES, sample_restricted
 from gato.inference.batch import left_padded_batch, token_batch
+from gato.inference.sampling import DECODES, sample_restricted
 from gato.tokenizers.constants import CONTINUOUS_OFFSET
 from gato.tokenizers.sequence import TokenSequence
 from gato.tokenizers.spec import KINDS, TimestepSpec
@@ -89,9 +89,20 @@ class BatchedPolicy:
     ``release(rows)`` idles rows. The full-recompute reference is :mod:`gato.evaluate.reference`.
     """
 
-    def __init__(self, model, tasks: dict[str, TaskContext], *, batch_size: int = 1, temperature: float = 0.0,
-                 parallel_actions: bool = False, max_context: int = 1024, overflow_keep: float = 0.5,
-                 seed: int = 0, precision: str = "fp32", continuous_decode: str = "median"):  # fmt: skip
+    def __init__(
+        self,
+        model,
+        tasks: dict[str, TaskContext],
+        *,
+        batch_size: int = 1,
+        temperature: float = 0.0,
+        parallel_actions: bool = False,
+        max_context: int = 1024,
+        overflow_keep: float = 0.5,
+        seed: int = 0,
+        precision: str = "fp32",
+        continuous_decode: str = "median",
+    ):
         if continuous_decode not in DECODES:
             raise ValueError(f"continuous_decode={continuous_decode!r} must be one of {DECODES}")
         if batch_size < 1 or max_context < 2:
@@ -136,8 +147,15 @@ class BatchedPolicy:
         self.rows = [_Row() for _ in range(batch_size)]
         # cuts: windows cut at overflow; prefills: cut rows re-prefilled (some timesteps kept); prefill_forwards:
         # forwards spent on prompts and re-prefills; compactions: cache re-packings (no forward)
-        self.stats = {"forwards": 0, "tokens": 0, "cuts": 0, "prefills": 0, "prefill_forwards": 0,
-                      "prompt_installs": 0, "compactions": 0}  # fmt: skip
+        self.stats = {
+            "forwards": 0,
+            "tokens": 0,
+            "cuts": 0,
+            "prefills": 0,
+            "prefill_forwards": 0,
+            "prompt_installs": 0,
+            "compactions": 0,
+        }
         self._episodes = 0
 
     # ---- episodes --------------------------------------------------------------------------------------
@@ -246,8 +264,9 @@ class BatchedPolicy:
         """One forward over every row's chunk ``[pending token, observation, '|']``, left-padded so each row's
         newest token sits in the last column; returns the first action token's logits (B, V), or with parallel
         sampling the logits of all A action tokens (B, A, V). :meth:`_append_actions` sets the next ``pending``."""
-        chunks = [TokenSequence.concat([self.rows[r].pending, obs[r]]) if r in obs else None
-                  for r in range(self.batch_size)]  # fmt: skip
+        chunks = [
+            TokenSequence.concat([self.rows[r].pending, obs[r]]) if r in obs else None for r in range(self.batch_size)
+        ]
         if not self.parallel:
             return self._forward(left_padded_batch(chunks), cache=self.cache, logits="last")
         n_act = [self.tasks[self.rows[r].task].n_act if r in obs else 0 for r in range(self.batch_size)]
@@ -264,8 +283,15 @@ class BatchedPolicy:
         gens = [self.rows[r].gen for r in rows] if self.temperature > 0 else None
         a = self.vocab_lo
         cont = lo >= CONTINUOUS_OFFSET  # continuous bins are ids [CONTINUOUS_OFFSET, SEPARATOR_ID)
-        return a + sample_restricted(logits, lo - a, hi - a, temperature=self.temperature, generators=gens,
-                                     decode=self.continuous_decode, continuous=cont)  # fmt: skip
+        return a + sample_restricted(
+            logits,
+            lo - a,
+            hi - a,
+            temperature=self.temperature,
+            generators=gens,
+            decode=self.continuous_decode,
+            continuous=cont,
+        )
 
     def _append_action_token(self, rows, obs, tokens, j) -> torch.Tensor:
         """Feed action token ``j`` of ``rows`` (every other row a padding slot) in a one-token forward; returns
@@ -379,12 +405,29 @@ class GatoPolicy(BatchedPolicy):
 
     TASK = "task"
 
-    def __init__(self, model, spec: TimestepSpec, *, prompt: TokenSequence | None = None, text_tokenizer=None,
-                 temperature: float = 0.0, parallel_actions: bool = False, max_context: int = 1024,
-                 batch_size: int = 1, **kwargs):  # fmt: skip
+    def __init__(
+        self,
+        model,
+        spec: TimestepSpec,
+        *,
+        prompt: TokenSequence | None = None,
+        text_tokenizer=None,
+        temperature: float = 0.0,
+        parallel_actions: bool = False,
+        max_context: int = 1024,
+        batch_size: int = 1,
+        **kwargs,
+    ):
         ctx = {self.TASK: TaskContext(spec, prompt, text_tokenizer)}
-        super().__init__(model, ctx, batch_size=batch_size, temperature=temperature,
-                         parallel_actions=parallel_actions, max_context=max_context, **kwargs)  # fmt: skip
+        super().__init__(
+            model,
+            ctx,
+            batch_size=batch_size,
+            temperature=temperature,
+            parallel_actions=parallel_actions,
+            max_context=max_context,
+            **kwargs,
+        )
         self.spec = spec
         self.reset()
 

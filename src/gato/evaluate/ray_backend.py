@@ -55,8 +55,14 @@ class RayEnvPool:
     actors over nodes, no CPU reserved, since environments mostly wait for the model).
     """
 
-    def __init__(self, num_workers: int, envs_per_worker: int = 1, *, init_kwargs: dict | None = None,
-                 actor_options: dict | None = None):  # fmt: skip
+    def __init__(
+        self,
+        num_workers: int,
+        envs_per_worker: int = 1,
+        *,
+        init_kwargs: dict | None = None,
+        actor_options: dict | None = None,
+    ):
         if num_workers < 1 or envs_per_worker < 1:
             raise ValueError(f"num_workers={num_workers} and envs_per_worker={envs_per_worker} must be >= 1")
         ray = self.ray = require_ray()

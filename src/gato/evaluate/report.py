@@ -60,8 +60,14 @@ def threshold_counts(scores, thresholds) -> np.ndarray:
     return np.asarray([(s >= t).sum() for t in np.asarray(thresholds, np.float64)], np.int64)
 
 
-def task_summary(results: list[EpisodeResult], *, random_return: float | None, expert_return: float | None,
-                 has_success: bool, returns_source: dict) -> dict:  # fmt: skip
+def task_summary(
+    results: list[EpisodeResult],
+    *,
+    random_return: float | None,
+    expert_return: float | None,
+    has_success: bool,
+    returns_source: dict,
+) -> dict:
     """Per-task entry of ``eval_info.json`` (failed episodes are listed, not averaged)."""
     ok = [r for r in results if r.status == "ok"]
     rets = np.asarray([r.episode_return for r in ok], np.float64)
@@ -80,7 +86,7 @@ def task_summary(results: list[EpisodeResult], *, random_return: float | None, e
             {"episode": r.index, "seed": r.seed, "status": r.status, "error": r.error}
             for r in results
             if r.status != "ok"
-        ],  # fmt: skip
+        ],
         "returns": [None if r.episode_return is None else float(r.episode_return) for r in results],
     }
     if out["mean_return"] is not None and random_return is not None and expert_return is not None:
@@ -102,8 +108,14 @@ def domain_summaries(tasks: dict[str, dict], *, resamples: int = 2000, seed: int
     for d in sorted(by, key=lambda k: (k == ALL, k)):
         s = np.asarray(list(by[d].values()))
         lo, hi = bootstrap_ci(s, resamples=resamples, seed=seed)
-        out[d] = {"mean": float(s.mean()), "iqm": iqm(s), "ci_low": lo, "ci_high": hi, "tasks": len(s),
-                  "task_ids": sorted(by[d])}  # fmt: skip
+        out[d] = {
+            "mean": float(s.mean()),
+            "iqm": iqm(s),
+            "ci_low": lo,
+            "ci_high": hi,
+            "tasks": len(s),
+            "task_ids": sorted(by[d]),
+        }
     return out
 
 
@@ -139,9 +151,16 @@ def plot_figure5(domains: dict[str, list[float]], path: str | Path, thresholds=N
     return save(fig, path)
 
 
-def write_report(out_dir: str | Path, tasks: dict[str, dict], *, config: dict, resamples: int = 2000,
-                 seed: int = 0, vl: dict | None = None,
-                 registered: dict[str, list[str]] | None = None) -> dict:  # fmt: skip
+def write_report(
+    out_dir: str | Path,
+    tasks: dict[str, dict],
+    *,
+    config: dict,
+    resamples: int = 2000,
+    seed: int = 0,
+    vl: dict | None = None,
+    registered: dict[str, list[str]] | None = None,
+) -> dict:
     """Write ``eval_info.json`` and ``figure5.png`` (when any task has a normalized score) to ``out_dir``.
 
     ``vl`` holds text / caption / VQA metrics of dataset tasks (no normalized score exists for them);
@@ -214,8 +233,9 @@ def task_table_markdown(info: dict) -> str:
     return "\n".join(lines)
 
 
-def merge_reports(dirs, out_dir: str | Path, *, resamples: int = 2000, seed: int = 0,
-                  registered: dict[str, list[str]] | None = None) -> dict:  # fmt: skip
+def merge_reports(
+    dirs, out_dir: str | Path, *, resamples: int = 2000, seed: int = 0, registered: dict[str, list[str]] | None = None
+) -> dict:
     """One report (``eval_info.json`` + ``figure5.png`` in ``out_dir``) from several ``gato eval`` outputs of
     the same checkpoint, e.g. one run per domain. Refuses different checkpoints or a task scored twice.
     ``registered`` adds the ``coverage`` of those tasks (:func:`coverage`)."""

@@ -4,27 +4,31 @@ Environments live in worker processes (:class:`~gato.evaluate.workers.ProcessEnv
 (:mod:`gato.evaluate.ray_backend`); the model stays in this process. Every round, each slot with a fresh
 observation joins one :meth:`BatchedPolicy.step` (rows of different tasks share the forward; tasks with and
 without parallel action sampling form two groups, one forward each), the actions go out to all workers,
-and the replies are gathered. Episode ``i`` of a task uses seed ``seed + i`` whatever the batch size.
+and the replies are gathered. Episode ``i`` of a task uses seed ``seed + i`` whatever the batch size, and
+its env is seeded from it by the one rule of :mod:`gato.envs.rollout`; each step is booked by that module's
+:class:`~gato.envs.rollout.EpisodeRecord`, as in collection and in the reference rollouts.
 
-Isolation. A task's episode budget (``timeout_s``) bounds the wall-clock time its *environment* calls take
-(reset and every step, measured from dispatch to reply); the model's forwards are not charged, so a slow
-model does not fail healthy episodes. A slot whose call outlives the budget is recorded ``"timeout"``; its
-worker is killed and restarted, and the other episodes that lived in that worker are re-run from scratch
-(same seeds). An exception in ``reset``/``step`` is recorded ``"error"`` with its message, a dead worker
+Isolation. Episodes are scheduled by :class:`gato.utils.processes.Scheduler`, the one collection uses too.
+A task's episode budget (``timeout_s``) bounds the wall-clock time its *environment* calls take (reset and
+every step, measured from dispatch to reply); the model's forwards are not charged, so a slow model does
+not fail healthy episodes. A slot whose call outlives the budget is recorded ``"timeout"``; its worker is
+killed and restarted, and the other episodes that lived in that worker are re-run from scratch (same
+seeds). An exception in ``reset``/``step`` is recorded ``"error"`` with its message, a dead worker
 ``"died"``; the other slots keep going.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from gato.envs.rollout import EpisodeRecord
 from gato.evaluate.policy import BatchedPolicy, TaskContext
 from gato.evaluate.workers import STARTUP_ALLOWANCE_S
+from gato.utils.processes import Event, Scheduler
 
 REFERENCE_SEED_OFFSET = 1_000_000
 """Random/expert reference episodes use ``seed + REFERENCE_SEED_OFFSET + i``, apart from evaluation seeds."""
@@ -63,25 +67,17 @@ class EpisodeResult:
 
 @dataclass
 class _Live:
+    """An episode on a slot: its record, its latest observation and its rendered frames."""
+
     task: EvalTask
     index: int
     seed: int
     group: int
     render: bool
-    dispatched: float = 0.0
-    awaiting: bool = True
-    phase: str = "prepare"  # prepare | reset | step
+    record: EpisodeRecord
     obs: object = None
-    env_time: float = 0.0
-    steps: int = 0
-    ret: float = 0.0
-    success: bool | None = None
+    started: bool = False  # reset answered: ``obs`` is the episode's
     frames: list = field(default_factory=list)
-
-    def deadline(self) -> float:
-        if self.phase == "prepare":
-            return self.dispatched + STARTUP_ALLOWANCE_S
-        return self.dispatched + self.task.timeout_s - self.env_time
 
 
 def make_pool(backend: str, num_slots: int, envs_per_worker: int = 1, **kwargs):
@@ -101,12 +97,26 @@ def make_pool(backend: str, num_slots: int, envs_per_worker: int = 1, **kwargs):
 Results = dict[str, list[EpisodeResult]]
 
 
-def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: int = 16, seed: int = 0,
-                    temperature: float = 0.0, continuous_decode: str = "median", max_context: int = 1024,
-                    overflow_keep: float = 0.5, precision="fp32",
-                    backend: str = "process", envs_per_worker: int = 1, pool=None, video_episodes: int = 0,
-                    video_dir: str | Path | None = None, on_episode: Callable[[EpisodeResult], None] | None = None,
-                    done: dict[str, list[EpisodeResult]] | None = None) -> Results:  # fmt: skip
+def evaluate_policy(
+    model,
+    tasks: list[EvalTask],
+    *,
+    episodes: int,
+    batch_size: int = 16,
+    seed: int = 0,
+    temperature: float = 0.0,
+    continuous_decode: str = "median",
+    max_context: int = 1024,
+    overflow_keep: float = 0.5,
+    precision="fp32",
+    backend: str = "process",
+    envs_per_worker: int = 1,
+    pool=None,
+    video_episodes: int = 0,
+    video_dir: str | Path | None = None,
+    on_episode: Callable[[EpisodeResult], None] | None = None,
+    done: dict[str, list[EpisodeResult]] | None = None,
+) -> Results:
     """Run ``episodes`` episodes of every task with up to ``batch_size`` environments at once.
 
     Returns ``{task_id: [EpisodeResult sorted by index]}``. The first ``video_episodes`` episodes of each
@@ -119,11 +129,17 @@ def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: 
         raise ValueError("no tasks to evaluate")
     if video_episodes and video_dir is None:
         raise ValueError("video_episodes > 0 needs video_dir")
-    policy_kw = dict(temperature=temperature, continuous_decode=continuous_decode, max_context=max_context,
-                     overflow_keep=overflow_keep, seed=seed,
-                     precision=precision)  # fmt: skip
-    run = _Evaluation(model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw,
-                      done or {})  # fmt: skip
+    policy_kw = dict(
+        temperature=temperature,
+        continuous_decode=continuous_decode,
+        max_context=max_context,
+        overflow_keep=overflow_keep,
+        seed=seed,
+        precision=precision,
+    )
+    run = _Evaluation(
+        model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done or {}
+    )
     if any(run.queues):  # a resumed run may have nothing left to run
         own_pool = pool is None
         run.pool = pool if pool is not None else make_pool(backend, len(run.live), envs_per_worker)
@@ -138,8 +154,9 @@ def evaluate_policy(model, tasks: list[EvalTask], *, episodes: int, batch_size: 
 class _Evaluation:
     """State of :func:`evaluate_policy`: slots, their live episodes, the per-group policies and queues."""
 
-    def __init__(self, model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw,
-                 done):  # fmt: skip
+    def __init__(
+        self, model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done
+    ):
         groups = sorted({t.parallel_actions for t in tasks})  # no parallel sampling first
         share = [sum(1 for t in tasks if t.parallel_actions == g) / len(tasks) for g in groups]
         sizes = _split(batch_size, share)
@@ -151,7 +168,7 @@ class _Evaluation:
                 batch_size=n,
                 parallel_actions=g,
                 **policy_kw,
-            )  # fmt: skip
+            )
             for g, n in zip(groups, sizes)
         ]
         kept = _kept(done, [t.task_id for t in tasks], episodes)
@@ -159,18 +176,19 @@ class _Evaluation:
         self.queues = [deque((t, i) for t, i in todo if t.parallel_actions == g) for g in groups]
         self.slot_group = [g for g, n in enumerate(sizes) for _ in range(n)]
         self.live: list[_Live | None] = [None] * len(self.slot_group)
-        self.built: list[tuple | None] = [None] * len(self.slot_group)  # (task, render) whose env the slot holds
         self.results: dict[str, list[EpisodeResult]] = {t.task_id: [] for t in tasks}
         for (tid, _), r in kept.items():
             self.results[tid].append(r)
         self.seed, self.video_episodes, self.video_dir, self.on_episode = seed, video_episodes, video_dir, on_episode
-        self.pool = None
+        self.pool = self.sched = None
 
     def run(self) -> None:
+        self.sched = Scheduler(self.pool, STARTUP_ALLOWANCE_S)
         while any(self.queues) or any(e is not None for e in self.live):
             self._fill()
-            while any(e is not None and e.awaiting for e in self.live):  # gather every reply of this round
-                self._gather()
+            while self.sched.busy():  # gather every reply of this round
+                for ev in self.sched.wait():
+                    self._on(ev)
             for g in range(len(self.policies)):
                 self._step(g)
 
@@ -183,85 +201,53 @@ class _Evaluation:
             g = self.slot_group[s]
             if ep is None and self.queues[g]:
                 task, i = self.queues[g].popleft()
-                ep = self.live[s] = _Live(task, i, self.seed + i, g, i < self.video_episodes)
+                render = i < self.video_episodes
+                record = EpisodeRecord(self.seed + i, task.max_steps)
+                ep = self.live[s] = _Live(task, i, self.seed + i, g, render, record)
                 policy, row = self._row(s)
                 policy.reset([row], task.task_id, seeds=[ep.seed])
-                if self.built[s] == (task.task_id, ep.render):
-                    self._send_reset(s)
-                else:
-                    ep.dispatched = time.monotonic()
-                    self.pool.send(s, "prepare", task.task_id, ep.render)
+                self.sched.start(
+                    s, ep, (task.task_id, render), "reset", task.task_id, ep.seed, render, limit_s=task.timeout_s
+                )
 
-    def _send_reset(self, s: int) -> None:
-        ep = self.live[s]
-        ep.phase, ep.awaiting, ep.dispatched = "reset", True, time.monotonic()
-        self.pool.send(s, "reset", ep.task.task_id, ep.seed, ep.render)
-
-    def _gather(self) -> None:
-        waiting = [s for s, e in enumerate(self.live) if e is not None and e.awaiting]
-        deadline = min(self.live[s].deadline() for s in waiting)
-        for status, s, *rest in self.pool.poll(deadline - time.monotonic()):
-            ep = self.live[s]
-            if ep is None:  # re-queued with its dead worker already
-                continue
-            ep.awaiting = False
-            if ep.phase != "prepare":
-                ep.env_time += time.monotonic() - ep.dispatched
-            if status == "lost":
-                self._requeue(s)
-            elif status != "ok":
-                self._finish(s, status, rest[0])
-                if status == "died":
-                    self._lose_worker(self.pool.worker_of(s))
-            elif ep.phase == "prepare":
-                self.built[s] = (ep.task.task_id, ep.render)
-                self._send_reset(s)
-            elif ep.phase == "reset":
-                ep.obs, frame = rest[0]
-                ep.phase = "step"
-                if frame is not None:
-                    ep.frames.append(frame)
+    def _on(self, ev: Event) -> None:
+        s, ep = ev.slot, ev.job
+        if ev.status == "lost":
+            self._requeue(s)
+        elif ev.status == "timeout":
+            if ev.phase == "prepare":
+                msg = f"building the environment exceeded STARTUP_ALLOWANCE_S={STARTUP_ALLOWANCE_S}s"
             else:
-                obs, reward, terminated, truncated, success, frame = rest[0]
-                ep.obs, ep.ret, ep.steps = obs, ep.ret + reward, ep.steps + 1
-                if success is not None:
-                    ep.success = bool(ep.success) or success
-                if frame is not None:
-                    ep.frames.append(frame)
-                if terminated or truncated or ep.steps >= ep.task.max_steps:
-                    self._finish(s, "ok", None, terminated, truncated or not terminated)
-        now = time.monotonic()
-        for s in waiting:
-            ep = self.live[s]
-            if ep is not None and ep.awaiting and now > ep.deadline():
-                w = self.pool.worker_of(s)
-                self.pool.restart(w)
-                if ep.phase == "prepare":
-                    msg = f"building the environment exceeded STARTUP_ALLOWANCE_S={STARTUP_ALLOWANCE_S}s"
-                else:
-                    msg = f"environment exceeded the episode budget timeout_s={ep.task.timeout_s}s"
-                    ep.env_time = ep.task.timeout_s
-                self._finish(s, "timeout", msg)
-                self._lose_worker(w)
-
-    def _lose_worker(self, w: int) -> None:
-        """Worker ``w`` was restarted: its other episodes lost their envs and start over (same seeds)."""
-        for s in range(len(self.live)):
-            if self.pool.worker_of(s) == w:
-                self.built[s] = None
-                if self.live[s] is not None:
-                    self._requeue(s)
+                msg = f"environment exceeded the episode budget timeout_s={ep.task.timeout_s}s"
+            self._finish(s, "timeout", ev.spent_s, msg)
+        elif ev.status != "ok":
+            self._finish(s, ev.status, ev.spent_s, ev.message)
+        elif ev.phase == "reset":
+            ep.obs, frame = ev.payload
+            ep.started = True
+            if frame is not None:
+                ep.frames.append(frame)
+        else:
+            obs, reward, terminated, truncated, success, frame = ev.payload
+            ep.obs = obs
+            if frame is not None:
+                ep.frames.append(frame)
+            if ep.record.add(None, obs, reward, terminated, truncated, success):
+                self.sched.release(s)
+                self._finish(s, "ok", ev.spent_s)
 
     def _step(self, g: int) -> None:
         """One batched policy step for every slot of group ``g`` holding a fresh observation."""
-        ready = {s: e for s, e in enumerate(self.live) if e is not None and e.group == g and not e.awaiting}
+        ready = {
+            s: e
+            for s, e in enumerate(self.live)
+            if e is not None and e.group == g and e.started and not self.sched.awaiting(s)
+        }
         if not ready:
             return
         actions = self.policies[g].step({s - self.offsets[g]: e.obs for s, e in ready.items()})
-        now = time.monotonic()
         for s, ep in ready.items():
-            ep.awaiting, ep.dispatched = True, now
-            self.pool.send(s, "step", actions[s - self.offsets[g]], ep.render)
+            self.sched.send(s, "step", actions[s - self.offsets[g]], ep.render)
 
     def _release(self, s: int) -> _Live:
         ep, self.live[s] = self.live[s], None
@@ -273,13 +259,23 @@ class _Evaluation:
         ep = self._release(s)
         self.queues[ep.group].appendleft((ep.task, ep.index))
 
-    def _finish(self, s: int, status: str, error: str | None = None, terminated=False, truncated=False) -> None:
+    def _finish(self, s: int, status: str, spent_s: float, error: str | None = None) -> None:
         ep = self._release(s)
-        if status != "ok":
-            self.built[s] = None
-        res = EpisodeResult(ep.task.task_id, ep.index, ep.seed, status, ep.ret if status == "ok" else None, ep.steps,
-                            ep.success, terminated, truncated, error, round(ep.env_time, 6))  # fmt: skip
-        if ep.render and ep.frames and status == "ok":
+        rec, ok = ep.record, status == "ok"
+        res = EpisodeResult(
+            ep.task.task_id,
+            ep.index,
+            ep.seed,
+            status,
+            rec.episode_return if ok else None,
+            rec.length,
+            rec.success,
+            ok and rec.terminated,
+            ok and rec.truncated,
+            error,
+            round(spent_s, 6),
+        )
+        if ep.render and ep.frames and ok:
             from gato.evaluate.video import write_video
 
             name = f"{ep.task.task_id.replace('/', '__')}__ep{ep.index:03d}.mp4"
@@ -300,10 +296,20 @@ def _kept(done: dict[str, list[EpisodeResult]], task_ids: list[str], episodes: i
     return kept
 
 
-def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int = 0, num_envs: int = 4,
-                 timeout_s: float | None = None, backend: str = "process", pool=None,
-                 max_steps: int | None = None, on_episode: Callable[[EpisodeResult], None] | None = None,
-                 done: dict[str, list[EpisodeResult]] | None = None) -> Results:  # fmt: skip
+def run_rollouts(
+    task_ids: list[str],
+    policy: str,
+    *,
+    episodes: int,
+    seed: int = 0,
+    num_envs: int = 4,
+    timeout_s: float | None = None,
+    backend: str = "process",
+    pool=None,
+    max_steps: int | None = None,
+    on_episode: Callable[[EpisodeResult], None] | None = None,
+    done: dict[str, list[EpisodeResult]] | None = None,
+) -> Results:
     """Reference episodes of the tasks' ``"random"`` policy or ``"expert"`` (seeds ``seed + 10**6 + i``),
     whole episodes inside the workers, with the same timeouts and isolation as :func:`evaluate_policy`;
     ``max_steps`` caps every episode (None: each task's ``max_episode_steps``). ``on_episode`` sees each
@@ -320,55 +326,47 @@ def run_rollouts(task_ids: list[str], policy: str, *, episodes: int, seed: int =
     budgets = {tid: timeout_s if timeout_s is not None else get_task(tid).episode_timeout_s for tid in task_ids}
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(backend, min(num_envs, len(items)))
-    live: dict[int, list] = {}  # slot -> [task, index, phase, deadline]
-    built: dict[int, str] = {}
+    sched = Scheduler(pool, STARTUP_ALLOWANCE_S)
 
-    def send(s: int, tid: str, i: int) -> None:
-        if built.get(s) == tid:
-            live[s] = [tid, i, "rollout", time.monotonic() + budgets[tid]]
-            pool.send(s, "rollout", tid, seed + REFERENCE_SEED_OFFSET + i, policy, max_steps)
-        else:
-            live[s] = [tid, i, "prepare", time.monotonic() + STARTUP_ALLOWANCE_S]
-            pool.send(s, "prepare", tid, False)
-
-    def record(tid, i, status, error=None, outcome=None) -> None:
+    def record(tid: str, i: int, status: str, error: str | None = None, rec: EpisodeRecord | None = None) -> None:
         res = EpisodeResult(tid, i, seed + REFERENCE_SEED_OFFSET + i, status, error=error)
-        if outcome is not None:
-            res.episode_return, res.length, res.success, res.terminated, res.truncated = outcome
+        if rec is not None:
+            res.episode_return, res.length, res.success = rec.episode_return, rec.length, rec.success
+            res.terminated, res.truncated = rec.terminated, rec.truncated
         results[tid].append(res)
         if on_episode is not None:
             on_episode(res)
 
     try:
-        while items or live:
-            for s in range(pool.num_slots):
-                if s not in live and items:
-                    send(s, *items.popleft())
-            for status, s, *rest in pool.poll(min(v[3] for v in live.values()) - time.monotonic()):
-                tid, i, phase, _ = live.pop(s)
-                if status == "lost":
-                    built.pop(s, None)
+        while items or sched.held:
+            for s in sched.free():
+                if not items:
+                    break
+                tid, i = items.popleft()
+                sched.start(
+                    s,
+                    (tid, i),
+                    (tid, False),
+                    "rollout",
+                    tid,
+                    seed + REFERENCE_SEED_OFFSET + i,
+                    policy,
+                    max_steps,
+                    limit_s=budgets[tid],
+                )
+            for ev in sched.wait():
+                tid, i = ev.job
+                if ev.status == "lost":
                     items.appendleft((tid, i))
-                elif status != "ok":
-                    built.pop(s, None)
-                    record(tid, i, status, rest[0])
-                elif phase == "prepare":
-                    built[s] = tid
-                    send(s, tid, i)
+                elif ev.status == "ok":
+                    sched.release(ev.slot)
+                    record(tid, i, "ok", rec=ev.payload)
+                elif ev.status == "timeout" and ev.phase == "prepare":
+                    record(tid, i, "timeout", f"building the env exceeded {STARTUP_ALLOWANCE_S}s")
+                elif ev.status == "timeout":
+                    record(tid, i, "timeout", f"{policy} episode exceeded timeout_s={budgets[tid]}s")
                 else:
-                    record(tid, i, "ok", outcome=rest[0])
-            now = time.monotonic()
-            for s, (tid, _, phase, deadline) in list(live.items()):
-                if s in live and now > deadline:
-                    for lost in pool.restart(pool.worker_of(s)):
-                        ltid, li, _, _ = live.pop(lost)
-                        built.pop(lost, None)
-                        if lost != s:
-                            items.appendleft((ltid, li))
-                        elif phase == "prepare":
-                            record(ltid, li, "timeout", f"building the env exceeded {STARTUP_ALLOWANCE_S}s")
-                        else:
-                            record(ltid, li, "timeout", f"{policy} episode exceeded timeout_s={budgets[tid]}s")
+                    record(tid, i, ev.status, ev.message)
     finally:
         if own_pool:
             pool.close()

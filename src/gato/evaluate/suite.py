@@ -22,71 +22,18 @@ import fnmatch
 import hashlib
 import json
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from gato.evaluate.config import SuiteConfig
 from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
 from gato.inference.checkpoint import default_max_context, load_pretrained, resolve_checkpoint  # noqa: F401
-from gato.utils.decoding import DECODES
-from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
-from gato.utils.seeds import EVAL_SEED_BASE, collection_overlap
-
-
-@dataclass
-class SuiteConfig:
-    checkpoint: str
-    tasks: list[str]
-    episodes: int
-    out: str
-    batch: int = 16
-    seed: int = EVAL_SEED_BASE  # apart from collection's seeds (gato.utils.seeds)
-    data: str | None = None
-    temperature: float = 0.0
-    continuous_decode: str = "median"  # greedy point of a continuous action's bins: mode | median | mean
-    parallel_actions: list[str] | None = None  # None: off; [] or ["*"]: all tasks; else fnmatch patterns
-    timeout_s: float | None = None
-    video: bool = False
-    video_episodes: int = 1
-    max_context: int | None = None
-    prompt_tokens: int | None = None
-    prompt_from: str = "start"
-    reference_episodes: int = 20
-    max_steps: int | None = None
-    backend: str = "process"
-    envs_per_worker: int = 1
-    tokenizer: str | None = None
-    device: str = "cpu"
-    precision: str = "auto"  # resolved by run_suite (gato.utils.precision); eval_info records bf16 or fp32
-    extra: dict = field(default_factory=dict)
-
-    def validate(self) -> None:
-        """Reject bad settings up front, naming the ``gato eval`` flag and the allowed range."""
-        from gato.data.store import data_dir_kind
-        from gato.utils.checks import require
-
-        checks = [
-            ("--episodes", self.episodes, self.episodes >= 1, ">= 1"),
-            ("--batch", self.batch, self.batch >= 1, ">= 1"),
-            ("--envs-per-worker", self.envs_per_worker, self.envs_per_worker >= 1, ">= 1"),
-            ("--video-episodes", self.video_episodes, self.video_episodes >= 0, ">= 0"),
-            ("--reference-episodes", self.reference_episodes, self.reference_episodes >= 1, ">= 1"),
-            ("--temperature", self.temperature, self.temperature >= 0, ">= 0 (0: greedy)"),
-            ("--continuous-decode", self.continuous_decode, self.continuous_decode in DECODES, f"one of {DECODES}"),
-            ("--timeout-s", self.timeout_s, self.timeout_s is None or self.timeout_s > 0, "> 0 seconds"),
-            ("--max-context", self.max_context, self.max_context is None or self.max_context >= 2, ">= 2 tokens"),
-            ("--prompt-tokens", self.prompt_tokens, self.prompt_tokens is None or self.prompt_tokens >= 0, ">= 0"),
-            ("--max-steps", self.max_steps, self.max_steps is None or self.max_steps >= 1, ">= 1 env step"),
-            ("--prompt-from", self.prompt_from, self.prompt_from in ("start", "end"), "'start' or 'end'"),
-            ("--precision", self.precision, self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
-        ]  # fmt: skip
-        require(checks)
-        if self.data is not None:
-            data_dir_kind(self.data, "--data")  # a dataset root or one task's directory
-
+from gato.utils.precision import precision_line, resolve_precision
+from gato.utils.seeds import collection_overlap
 
 SEED_RULE = (
     f"episode i of a task: seed + i; its reference rollouts: seed + {REFERENCE_SEED_OFFSET} + i; "
@@ -139,15 +86,20 @@ def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: in
     )
     timeout = cfg.timeout_s if cfg.timeout_s is not None else task.episode_timeout_s
     max_steps = task.max_episode_steps if cfg.max_steps is None else min(task.max_episode_steps, cfg.max_steps)
-    et = EvalTask(task_id, TaskContext(spec, prompt, text_tokenizer), max_steps, timeout,
-                  task.success_key, parallel)  # fmt: skip
-    meta.update(has_expert=task.make_expert is not None, success_key=task.success_key, parallel_actions=parallel,
-                max_steps=max_steps, capped=max_steps < task.max_episode_steps)  # fmt: skip
+    et = EvalTask(task_id, TaskContext(spec, prompt, text_tokenizer), max_steps, timeout, task.success_key, parallel)
+    meta.update(
+        has_expert=task.make_expert is not None,
+        success_key=task.success_key,
+        parallel_actions=parallel,
+        max_steps=max_steps,
+        capped=max_steps < task.max_episode_steps,
+    )
     return et, meta
 
 
-def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print, on_episode=None,
-                      done: dict[str, dict] | None = None) -> dict[str, dict]:  # fmt: skip
+def reference_returns(
+    cfg: SuiteConfig, metas: dict[str, dict], log=print, on_episode=None, done: dict[str, dict] | None = None
+) -> dict[str, dict]:
     """``{task: {random_return, expert_return, returns_source}}`` from cards, else measured here (always
     measured for tasks capped by ``cfg.max_steps``: card returns are of uncapped episodes). ``on_episode(kind,
     result)`` sees each measured episode as it ends; ``done[kind][task]`` holds episodes a stopped run
@@ -157,8 +109,11 @@ def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print, on_ep
     need = {"random": [], "expert": []}
     for tid, m in metas.items():
         card = {} if m.get("capped") else (m.get("card_returns") or {})
-        out[tid] = {"random_return": card.get("random_return"), "expert_return": card.get("expert_return"),
-                    "returns_source": {}}  # fmt: skip
+        out[tid] = {
+            "random_return": card.get("random_return"),
+            "expert_return": card.get("expert_return"),
+            "returns_source": {},
+        }
         for kind in ("random", "expert"):
             if out[tid][f"{kind}_return"] is not None:
                 out[tid]["returns_source"][kind] = "card"
@@ -175,9 +130,18 @@ def reference_returns(cfg: SuiteConfig, metas: dict[str, dict], log=print, on_ep
             "usable card returns" + (f" ({kept} episodes resumed from the journal)" if kept else "")
         )
         hook = None if on_episode is None else (lambda r, kind=kind: on_episode(kind, r))
-        res = run_rollouts(tids, kind, episodes=cfg.reference_episodes, seed=cfg.seed, num_envs=cfg.batch,
-                           timeout_s=cfg.timeout_s, backend=cfg.backend, max_steps=cfg.max_steps,
-                           on_episode=hook, done=done.get(kind))  # fmt: skip
+        res = run_rollouts(
+            tids,
+            kind,
+            episodes=cfg.reference_episodes,
+            seed=cfg.seed,
+            num_envs=cfg.batch,
+            timeout_s=cfg.timeout_s,
+            backend=cfg.backend,
+            max_steps=cfg.max_steps,
+            on_episode=hook,
+            done=done.get(kind),
+        )
         for tid, eps in res.items():
             rets = [r.episode_return for r in eps if r.status == "ok"]
             fails = len(eps) - len(rets)
@@ -225,8 +189,10 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     no_data = [tid for tid, (_, m) in prepared.items() if cfg.data is not None and m["card"] is None]
     if no_data:
         shown = ", ".join(no_data[:5]) + (", ..." if len(no_data) > 5 else "")
-        log(f"--data {cfg.data} has no task dir for {len(no_data)} task(s) ({shown}): they run unprompted, with "
-            "measured reference returns")  # fmt: skip
+        log(
+            f"--data {cfg.data} has no task dir for {len(no_data)} task(s) ({shown}): they run unprompted, with "
+            "measured reference returns"
+        )
     for _, m in prepared.values():
         if m.get("seed_warning"):
             log(m["seed_warning"])
@@ -244,8 +210,9 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     refs = journal.references  # the key holds the task ids, so journaled references cover every task
     if refs is None or _failed_references(refs):  # failed reference rollouts run again, like failed episodes
         metas = {tid: m for tid, (_, m) in prepared.items()}
-        refs = reference_returns(cfg, metas, log=log, on_episode=journal.record_reference_episode,
-                                 done=journal.reference_episodes)  # fmt: skip
+        refs = reference_returns(
+            cfg, metas, log=log, on_episode=journal.record_reference_episode, done=journal.reference_episodes
+        )
         journal.record_references(refs)
     t0 = time.perf_counter()
     n_done = [journal.resumed]
@@ -258,19 +225,33 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
 
     with torch.inference_mode():
         results = evaluate_policy(
-            model, [et for et, _ in prepared.values()], episodes=cfg.episodes, batch_size=cfg.batch, seed=cfg.seed,
-            temperature=cfg.temperature, continuous_decode=cfg.continuous_decode, max_context=max_context,
-            precision=cfg.precision, backend=cfg.backend,
-            envs_per_worker=cfg.envs_per_worker, video_episodes=cfg.video_episodes if cfg.video else 0,
-            video_dir=Path(cfg.out) / "videos", on_episode=on_episode, done=journal.episodes,
-        )  # fmt: skip
+            model,
+            [et for et, _ in prepared.values()],
+            episodes=cfg.episodes,
+            batch_size=cfg.batch,
+            seed=cfg.seed,
+            temperature=cfg.temperature,
+            continuous_decode=cfg.continuous_decode,
+            max_context=max_context,
+            precision=cfg.precision,
+            backend=cfg.backend,
+            envs_per_worker=cfg.envs_per_worker,
+            video_episodes=cfg.video_episodes if cfg.video else 0,
+            video_dir=Path(cfg.out) / "videos",
+            on_episode=on_episode,
+            done=journal.episodes,
+        )
     wall = time.perf_counter() - t0
     tasks = {}
     for tid, eps in results.items():
         et, meta = prepared[tid]
-        tasks[tid] = task_summary(eps, random_return=refs[tid]["random_return"],
-                                  expert_return=refs[tid]["expert_return"], has_success=et.success_key is not None,
-                                  returns_source=refs[tid]["returns_source"])  # fmt: skip
+        tasks[tid] = task_summary(
+            eps,
+            random_return=refs[tid]["random_return"],
+            expert_return=refs[tid]["expert_return"],
+            has_success=et.success_key is not None,
+            returns_source=refs[tid]["returns_source"],
+        )
         tasks[tid].update(prompt=meta["prompt"], parallel_actions=meta["parallel_actions"], max_steps=meta["max_steps"])
         if meta["capped"]:
             tasks[tid]["card_returns_uncapped"] = meta.get("card_returns")
@@ -278,11 +259,16 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         if videos:
             tasks[tid]["videos"] = videos
     config = {k: v for k, v in vars(cfg).items() if k != "extra"} | {
-        "checkpoint_resolved": str(ckpt), "max_context_used": max_context, "model": model.config.to_dict(),
-        "wall_s": round(wall, 3), "episodes_run": n_done[0] - journal.resumed, "episodes_resumed": journal.resumed,
+        "checkpoint_resolved": str(ckpt),
+        "max_context_used": max_context,
+        "model": model.config.to_dict(),
+        "wall_s": round(wall, 3),
+        "episodes_run": n_done[0] - journal.resumed,
+        "episodes_resumed": journal.resumed,
         "episodes_per_s": round((n_done[0] - journal.resumed) / wall, 4) if wall > 0 else None,
-        "seed_rule": SEED_RULE, "precision_reason": why,
-    }  # fmt: skip
+        "seed_rule": SEED_RULE,
+        "precision_reason": why,
+    }
     return write_report(cfg.out, tasks, config=config, seed=cfg.seed, vl=vl)
 
 
@@ -290,13 +276,35 @@ def journal_key(cfg: SuiteConfig, ckpt: Path, prepared: dict[str, tuple[EvalTask
     """What decides an episode's outcome (batch size, workers and timeouts do not): a resumed run must match.
     ``inputs`` holds each task's prompt digest and card returns, so data re-collected into the same
     ``--data`` directory between a stop and its resume is noticed, not mixed in."""
-    fields = ("episodes", "seed", "data", "temperature", "parallel_actions", "prompt_tokens", "prompt_from",
-              "reference_episodes", "max_steps", "tokenizer", "precision", "device")  # fmt: skip
-    inputs = {tid: {"prompt": m.get("prompt_digest"), "card_returns": m.get("card_returns")}
-              for tid, (_, m) in sorted(prepared.items())}  # fmt: skip
-    return {"checkpoint": str(Path(ckpt).resolve()), "weights": weights_stamp(ckpt), "tasks": sorted(prepared),
-            "max_context": max_context} | {k: getattr(cfg, k) for k in fields} | {"inputs": inputs} | (
-                {} if cfg.continuous_decode == "mode" else {"continuous_decode": cfg.continuous_decode})  # fmt: skip
+    fields = (
+        "episodes",
+        "seed",
+        "data",
+        "temperature",
+        "parallel_actions",
+        "prompt_tokens",
+        "prompt_from",
+        "reference_episodes",
+        "max_steps",
+        "tokenizer",
+        "precision",
+        "device",
+    )
+    inputs = {
+        tid: {"prompt": m.get("prompt_digest"), "card_returns": m.get("card_returns")}
+        for tid, (_, m) in sorted(prepared.items())
+    }
+    return (
+        {
+            "checkpoint": str(Path(ckpt).resolve()),
+            "weights": weights_stamp(ckpt),
+            "tasks": sorted(prepared),
+            "max_context": max_context,
+        }
+        | {k: getattr(cfg, k) for k in fields}
+        | {"inputs": inputs}
+        | ({} if cfg.continuous_decode == "mode" else {"continuous_decode": cfg.continuous_decode})
+    )
 
 
 def _failed_references(refs: dict) -> bool:
@@ -324,5 +332,6 @@ def evaluate_vl_patterns(
     if not dirs:
         raise ValueError(f"no text/vision task directories under {cfg.data} match {patterns}")
     log(f"vision-language evaluation of {len(dirs)} task(s): {', '.join(d.name for d in dirs)}")
-    return evaluate_vl(model, dirs, max_examples=max(cfg.episodes, 1) * 4, seed=cfg.seed, tokenizer=text_tokenizer,
-                       seq_len=max_context)  # fmt: skip
+    return evaluate_vl(
+        model, dirs, max_examples=max(cfg.episodes, 1) * 4, seed=cfg.seed, tokenizer=text_tokenizer, seq_len=max_context
+    )

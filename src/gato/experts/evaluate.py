@@ -1,4 +1,8 @@
-"""Measure a kept expert against a random policy: all episodes run in lockstep, one batched policy call per step."""
+"""Measure a kept expert against a random policy: all episodes run in lockstep, one batched policy call per step.
+
+The episodes are played by the loop of collection (§3.1) and evaluation (:func:`gato.envs.rollout.play_episodes`)
+and seeded by its rule: episode ``i``'s env is reset, and its action space seeded, with ``seed + i``.
+"""
 
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ def run_episodes(
     from tqdm.auto import tqdm
 
     from gato.data import registry
+    from gato.envs.rollout import play_episodes
     from gato.experts.policy import KeptExpert
 
     if episodes < 1:
@@ -28,34 +33,16 @@ def run_episodes(
     task = registry.get_task(task_id)
     envs = [task.make_env(seed=seed + i) for i in range(episodes)]
     expert = KeptExpert(expert_dir, privileged=privileged, seed=seed, slots=episodes) if expert_dir else None
-    obs = []
-    for i, env in enumerate(envs):
-        o, info = env.reset(seed=seed + i)
-        env.action_space.seed(seed + i)
-        obs.append(o)
-        if expert is not None:
-            expert.reset(env, o, info, slot=i)
-    returns, alive, t = np.zeros(episodes), list(range(episodes)), 0
     bar = tqdm(total=episodes, desc=f"eval {'expert' if expert else 'random'} {task_id}", disable=not progress)
-    while alive and t < task.max_episode_steps:
-        if expert is not None:
-            actions = expert.act_batch([obs[i] for i in alive], alive)
-        else:
-            actions = [envs[i].action_space.sample() for i in alive]
-        still = []
-        for i, a in zip(alive, actions):
-            obs[i], r, term, trunc, _ = envs[i].step(a)
-            returns[i] += float(r)
-            if term or trunc:
-                bar.update(1)
-            else:
-                still.append(i)
-        alive, t = still, t + 1
-    bar.update(len(alive))
-    bar.close()
-    for env in envs:
-        env.close()
-    return returns
+    try:
+        records = play_episodes(
+            task, envs, [seed + i for i in range(episodes)], expert or "random", on_end=lambda i, rec: bar.update(1)
+        )
+    finally:
+        bar.close()
+        for env in envs:
+            env.close()
+    return np.asarray([rec.episode_return for rec in records], np.float64)
 
 
 def evaluate_returns(

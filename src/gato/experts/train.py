@@ -153,8 +153,9 @@ def train_expert(
     spec = get_spec(task)
     if overrides:
         hyper = {**spec.hyperparameters, **overrides.get("hyperparameters", {})}
-        spec = dataclasses.replace(spec, **{k: v for k, v in overrides.items() if k != "hyperparameters"},
-                                   hyperparameters=hyper)  # fmt: skip
+        spec = dataclasses.replace(
+            spec, **{k: v for k, v in overrides.items() if k != "hyperparameters"}, hyperparameters=hyper
+        )
     budget_s = 60.0 * (spec.default_budget_minutes if budget_minutes is None else budget_minutes)
     if budget_s <= 0:
         raise ValueError(f"budget_minutes must be > 0, got {budget_minutes}")

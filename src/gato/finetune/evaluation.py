@@ -23,9 +23,21 @@ from gato.utils.seeds import EVAL_SEED_BASE
 class TaskEvaluator:
     """Score models on ``task_dirs`` (``{task_id: task dir}``; the dir gives the prompt and card returns)."""
 
-    def __init__(self, task_dirs: dict[str, Path | None], *, episodes: int, batch: int = 16, seed: int = EVAL_SEED_BASE,
-                 max_context: int = 1024, text_tokenizer=None, temperature: float = 0.0, backend: str = "process",
-                 reference_episodes: int = 20, timeout_s: float | None = None, log=print):  # fmt: skip
+    def __init__(
+        self,
+        task_dirs: dict[str, Path | None],
+        *,
+        episodes: int,
+        batch: int = 16,
+        seed: int = EVAL_SEED_BASE,
+        max_context: int = 1024,
+        text_tokenizer=None,
+        temperature: float = 0.0,
+        backend: str = "process",
+        reference_episodes: int = 20,
+        timeout_s: float | None = None,
+        log=print,
+    ):
         from gato.evaluate.suite import SuiteConfig, prepare_task, reference_returns
 
         if episodes < 1 or batch < 1:
@@ -39,9 +51,18 @@ class TaskEvaluator:
         for tid, d in task_dirs.items():
             if d is not None and Path(d).name != task_dir_name(tid):
                 raise ValueError(f"task dir {d} is not named {task_dir_name(tid)!r} (prompts are looked up by name)")
-            cfg = SuiteConfig(checkpoint="", tasks=[tid], episodes=episodes, out="", batch=self.batch, seed=seed,
-                              data=str(Path(d).parent) if d is not None else None, timeout_s=timeout_s,
-                              reference_episodes=reference_episodes, backend=backend)  # fmt: skip
+            cfg = SuiteConfig(
+                checkpoint="",
+                tasks=[tid],
+                episodes=episodes,
+                out="",
+                batch=self.batch,
+                seed=seed,
+                data=str(Path(d).parent) if d is not None else None,
+                timeout_s=timeout_s,
+                reference_episodes=reference_episodes,
+                backend=backend,
+            )
             self.tasks[tid], self.meta[tid] = prepare_task(cfg, tid, text_tokenizer, max_context)
             if self.meta[tid].get("seed_warning"):
                 log(self.meta[tid]["seed_warning"])
@@ -69,15 +90,26 @@ class TaskEvaluator:
             seed = self.seed + self.calls * self.episodes
             self.calls += 1
         with torch.inference_mode():
-            results = evaluate_policy(model.eval(), list(self.tasks.values()), episodes=self.episodes,
-                                      batch_size=self.batch, seed=seed, temperature=self.temperature,
-                                      max_context=self.max_context, pool=self._get_pool())  # fmt: skip
+            results = evaluate_policy(
+                model.eval(),
+                list(self.tasks.values()),
+                episodes=self.episodes,
+                batch_size=self.batch,
+                seed=seed,
+                temperature=self.temperature,
+                max_context=self.max_context,
+                pool=self._get_pool(),
+            )
         tasks = {}
         for tid, eps in results.items():
             ref = self.refs[tid]
-            tasks[tid] = task_summary(eps, random_return=ref["random_return"], expert_return=ref["expert_return"],
-                                      has_success=self.tasks[tid].success_key is not None,
-                                      returns_source=ref["returns_source"])  # fmt: skip
+            tasks[tid] = task_summary(
+                eps,
+                random_return=ref["random_return"],
+                expert_return=ref["expert_return"],
+                has_success=self.tasks[tid].success_key is not None,
+                returns_source=ref["returns_source"],
+            )
         return {"seed": seed, "tasks": tasks, **aggregate(tasks)}
 
     def close(self) -> None:

@@ -68,14 +68,18 @@ class FinetuneConfig:
         from gato.utils.checks import flag_of, require
 
         positive = ("episodes", "steps", "eval_every", "eval_episodes", "preselect", "window")
-        require([
-            *((*flag_of(self, k), getattr(self, k) >= 1, ">= 1") for k in positive),
-            *((*flag_of(self, k), getattr(self, k) is None or getattr(self, k) >= 1, ">= 1")
-              for k in ("eval_batch", "batch_size", "seq_len", "max_context")),
-            (*flag_of(self, "lr"), self.lr is None or self.lr > 0, "> 0"),
-            (*flag_of(self, "num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
-            (*flag_of(self, "precision"), self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
-        ])  # fmt: skip
+        require(
+            [
+                *((*flag_of(self, k), getattr(self, k) >= 1, ">= 1") for k in positive),
+                *(
+                    (*flag_of(self, k), getattr(self, k) is None or getattr(self, k) >= 1, ">= 1")
+                    for k in ("eval_batch", "batch_size", "seq_len", "max_context")
+                ),
+                (*flag_of(self, "lr"), self.lr is None or self.lr > 0, "> 0"),
+                (*flag_of(self, "num_threads"), self.num_threads >= 0, ">= 0 (0: PyTorch's default)"),
+                (*flag_of(self, "precision"), self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
+            ]
+        )
 
 
 def scratch_lr(preset: str) -> float:
@@ -158,8 +162,12 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     src = source_task_dir(cfg.data, cfg.task)
     idx, rets = subsets.episode_returns(src)
     chosen = subsets.subset_indices(idx, rets, cfg.episodes, seed=cfg.seed, preselect_k=cfg.preselect)
-    subset_dir = subsets.write_subset(src, out / "data", chosen, extra={
-        "cascade_seed": cfg.seed, "cascade": list(subsets.CASCADE), "preselect": cfg.preselect})  # fmt: skip
+    subset_dir = subsets.write_subset(
+        src,
+        out / "data",
+        chosen,
+        extra={"cascade_seed": cfg.seed, "cascade": list(subsets.CASCADE), "preselect": cfg.preselect},
+    )
     ret_of = dict(zip(idx.tolist(), rets.tolist()))
     log(f"few-shot subset: {len(chosen)} episodes of {cfg.task} (cascade seed {cfg.seed}) -> {subset_dir}")
 
@@ -174,38 +182,84 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     lr = cfg.lr if cfg.lr is not None else (scratch_lr(config.name) if cfg.from_scratch else FINETUNE_LR)
     batch = cfg.batch_size or default_batch_size(config.name, cfg.device)
     seq_len = cfg.seq_len or trained_len
-    sampler = MixtureSampler([str(subset_dir)], seq_len=seq_len, batch_size=batch, seed=cfg.seed,
-                             text_tokenizer=tokenizer, train=True)  # fmt: skip
+    sampler = MixtureSampler(
+        [str(subset_dir)], seq_len=seq_len, batch_size=batch, seed=cfg.seed, text_tokenizer=tokenizer, train=True
+    )
     if tokenizer is None and sampler.text_tokenizer is not None:
         raise ValueError(f"{cfg.task} has text observations but {ckpt} has no {MODEL_FILE}: pass --tokenizer")
-    tcfg = TrainConfig(out=str(out / "train"), preset=preset, data=(str(subset_dir),), steps=1, resume=True,
-                       seed=cfg.seed, batch_size=batch, seq_len=seq_len, lr=lr, init_from=str(init), finetune=True,
-                       save_every=cfg.eval_every, keep_last=1, log_every=min(cfg.eval_every, 10),
-                       precision=cfg.precision, device=cfg.device, progress=False,
-                       tokenizer=str(tok_path) if tok_path else None)  # fmt: skip
+    tcfg = TrainConfig(
+        out=str(out / "train"),
+        preset=preset,
+        data=(str(subset_dir),),
+        steps=1,
+        resume=True,
+        seed=cfg.seed,
+        batch_size=batch,
+        seq_len=seq_len,
+        lr=lr,
+        init_from=str(init),
+        finetune=True,
+        save_every=cfg.eval_every,
+        keep_last=1,
+        log_every=min(cfg.eval_every, 10),
+        precision=cfg.precision,
+        device=cfg.device,
+        progress=False,
+        tokenizer=str(tok_path) if tok_path else None,
+    )
     device = "cuda" if cfg.device == "cuda" or (cfg.device == "auto" and torch.cuda.is_available()) else "cpu"
     eval_batch = cfg.eval_batch or min(16, cfg.eval_episodes)
     results = {
-        "task": cfg.task, "episodes": cfg.episodes, "seed": cfg.seed,
-        "init": "scratch" if cfg.from_scratch else "pretrained", "checkpoint": str(ckpt), "model": config.name,
-        "config": asdict(cfg), "score_key": None, "final_score": None, "window": cfg.window,
-        "train": {"lr": lr, "batch_size": batch, "seq_len": seq_len, "steps": cfg.steps,
-                  "eval_every": cfg.eval_every, "optimizer": "Adam (constant lr)", "dropout": 0.1, "device": device,
-                  "precision": cfg.precision},
+        "task": cfg.task,
+        "episodes": cfg.episodes,
+        "seed": cfg.seed,
+        "init": "scratch" if cfg.from_scratch else "pretrained",
+        "checkpoint": str(ckpt),
+        "model": config.name,
+        "config": asdict(cfg),
+        "score_key": None,
+        "final_score": None,
+        "window": cfg.window,
+        "train": {
+            "lr": lr,
+            "batch_size": batch,
+            "seq_len": seq_len,
+            "steps": cfg.steps,
+            "eval_every": cfg.eval_every,
+            "optimizer": "Adam (constant lr)",
+            "dropout": 0.1,
+            "device": device,
+            "precision": cfg.precision,
+        },
         "protocol": {"heldout_verified": verified, "allow_seen_task": cfg.allow_seen_task},
-        "subset": {"dir": str(subset_dir), "episode_indices": chosen.tolist(),
-                   "returns": [ret_of[i] for i in chosen.tolist()]},
-        "evals": [], "smoothed": [],
-    }  # fmt: skip
+        "subset": {
+            "dir": str(subset_dir),
+            "episode_indices": chosen.tolist(),
+            "returns": [ret_of[i] for i in chosen.tolist()],
+        },
+        "evals": [],
+        "smoothed": [],
+    }
     steps = sorted({min(k * cfg.eval_every, cfg.steps) for k in range(1, math.ceil(cfg.steps / cfg.eval_every) + 1)})
     max_context = cfg.max_context or seq_len
-    evaluator = TaskEvaluator({cfg.task: subset_dir}, episodes=cfg.eval_episodes, batch=eval_batch,
-                              seed=cfg.eval_seed, max_context=max_context, text_tokenizer=tokenizer,
-                              log=log)  # fmt: skip
+    evaluator = TaskEvaluator(
+        {cfg.task: subset_dir},
+        episodes=cfg.eval_episodes,
+        batch=eval_batch,
+        seed=cfg.eval_seed,
+        max_context=max_context,
+        text_tokenizer=tokenizer,
+        log=log,
+    )
     with evaluator:
-        results["eval"] = {"episodes_per_eval": cfg.eval_episodes, "batch": eval_batch, "max_context": max_context,
-                           "seed_base": cfg.eval_seed, "references": evaluator.refs[cfg.task],
-                           "prompt": evaluator.meta[cfg.task]["prompt"]}  # fmt: skip
+        results["eval"] = {
+            "episodes_per_eval": cfg.eval_episodes,
+            "batch": eval_batch,
+            "max_context": max_context,
+            "seed_base": cfg.eval_seed,
+            "references": evaluator.refs[cfg.task],
+            "prompt": evaluator.meta[cfg.task]["prompt"],
+        }
         for step in steps:
             history = train(replace(tcfg, steps=step), sampler=sampler)
             model = GatoModel.from_pretrained(latest_checkpoint(out / "train"), map_location=device)
@@ -215,13 +269,23 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
                 results["score_key"] = "normalized_score" if t["normalized_score"] is not None else "mean_return"
             score = t[results["score_key"]]
             loss = float(np.mean([h["loss"] for h in history])) if history else None
-            results["evals"].append({
-                "step": step, "score": score, "mean_return": t["mean_return"],
-                "normalized_score": t["normalized_score"], "success_rate": t["success_rate"],
-                "episodes": t["episodes"], "failures": len(t["failures"]), "seed": ev["seed"], "train_loss": loss,
-            })  # fmt: skip
-            log(f"step {step}/{cfg.steps}: train loss {results['evals'][-1]['train_loss']:.4f}, "
-                f"{results['score_key']} {'n/a' if score is None else f'{score:.3f}'}")  # fmt: skip
+            results["evals"].append(
+                {
+                    "step": step,
+                    "score": score,
+                    "mean_return": t["mean_return"],
+                    "normalized_score": t["normalized_score"],
+                    "success_rate": t["success_rate"],
+                    "episodes": t["episodes"],
+                    "failures": len(t["failures"]),
+                    "seed": ev["seed"],
+                    "train_loss": loss,
+                }
+            )
+            log(
+                f"step {step}/{cfg.steps}: train loss {results['evals'][-1]['train_loss']:.4f}, "
+                f"{results['score_key']} {'n/a' if score is None else f'{score:.3f}'}"
+            )
             _write(out / RESULTS_FILE, results)
     scores = [e["score"] for e in results["evals"] if e["score"] is not None]
     if scores:

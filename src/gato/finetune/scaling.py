@@ -80,8 +80,13 @@ def plan(cfg: ScalingConfig) -> dict[str, dict]:
         steps = cfg.tokens // (b * length)
         if steps < 1:
             raise ValueError(f"preset {p}: --tokens {cfg.tokens} is less than one step of {b} x {length} tokens")
-        out[p] = {"batch_size": b, "seq_len": length, "steps": steps, "tokens_per_step": b * length,
-                  "save_every": max(1, steps // cfg.eval_points)}  # fmt: skip
+        out[p] = {
+            "batch_size": b,
+            "seq_len": length,
+            "steps": steps,
+            "tokens_per_step": b * length,
+            "save_every": max(1, steps // cfg.eval_points),
+        }
     lengths = {v["seq_len"] for v in out.values()}
     if len(lengths) > 1:
         raise ValueError(f"presets resolve to different sequence lengths {sorted(lengths)}: pass --seq-len")
@@ -142,11 +147,23 @@ def run_scaling(cfg: ScalingConfig, log=print) -> dict | None:
     eval_seed = EVAL_SEED_BASE + cfg.seed  # apart from the seeds the data was collected with (gato.utils.seeds)
     try:
         for p, r in runs.items():
-            tcfg = TrainConfig(out=str(out / p), preset=p, data=tuple(cfg.data), steps=r["steps"], resume=True,
-                               seed=cfg.seed, batch_size=r["batch_size"], seq_len=r["seq_len"],
-                               save_every=r["save_every"], log_every=max(1, min(50, r["steps"] // 20)),
-                               tokenizer=cfg.tokenizer, precision=cfg.precision, device=cfg.device,
-                               num_threads=cfg.num_threads, progress=cfg.progress)  # fmt: skip
+            tcfg = TrainConfig(
+                out=str(out / p),
+                preset=p,
+                data=tuple(cfg.data),
+                steps=r["steps"],
+                resume=True,
+                seed=cfg.seed,
+                batch_size=r["batch_size"],
+                seq_len=r["seq_len"],
+                save_every=r["save_every"],
+                log_every=max(1, min(50, r["steps"] // 20)),
+                tokenizer=cfg.tokenizer,
+                precision=cfg.precision,
+                device=cfg.device,
+                num_threads=cfg.num_threads,
+                progress=cfg.progress,
+            )
             if info.is_main:
                 total = r["steps"] * r["tokens_per_step"]
                 log(f"scaling: {p}: {r['steps']} steps x {r['tokens_per_step']} tokens = {total:,} tokens")
@@ -176,17 +193,30 @@ def run_scaling(cfg: ScalingConfig, log=print) -> dict | None:
                 if evaluator is None:
                     tok = cfg.tokenizer or (c if (c / MODEL_FILE).is_file() else None)
                     tokenizer = TextTokenizer.load(tok) if tok else None
-                    evaluator = TaskEvaluator(tasks, episodes=cfg.eval_episodes, batch=cfg.eval_batch,
-                                              seed=eval_seed, max_context=r["seq_len"], text_tokenizer=tokenizer,
-                                              log=log)  # fmt: skip
+                    evaluator = TaskEvaluator(
+                        tasks,
+                        episodes=cfg.eval_episodes,
+                        batch=cfg.eval_batch,
+                        seed=eval_seed,
+                        max_context=r["seq_len"],
+                        text_tokenizer=tokenizer,
+                        log=log,
+                    )
                 ev = evaluator.evaluate(model, seed=eval_seed)
                 step = checkpoint_step(c)
-                entry["evals"].append({
-                    "step": step, "tokens": step * r["tokens_per_step"], "score": ev["score"],
-                    "domains": ev["domains"], "mean_return": ev["mean_return"],
-                    "tasks": {t: {k: v[k] for k in ("mean_return", "normalized_score", "success_rate", "episodes")}
-                              for t, v in ev["tasks"].items()},
-                })  # fmt: skip
+                entry["evals"].append(
+                    {
+                        "step": step,
+                        "tokens": step * r["tokens_per_step"],
+                        "score": ev["score"],
+                        "domains": ev["domains"],
+                        "mean_return": ev["mean_return"],
+                        "tasks": {
+                            t: {k: v[k] for k in ("mean_return", "normalized_score", "success_rate", "episodes")}
+                            for t, v in ev["tasks"].items()
+                        },
+                    }
+                )
                 s = "n/a" if ev["score"] is None else f"{ev['score']:.1f}"
                 log(f"scaling: {p} step {step}: score {s}, mean return {ev['mean_return']}")
             summary["presets"][p] = entry

@@ -119,8 +119,9 @@ def write_subset(src_task_dir, out_root, episode_indices, *, extra: dict | None 
     if dst.resolve() == src.resolve():
         raise ValueError(f"write_subset: output {dst} is the source directory")
     shutil.rmtree(dst, ignore_errors=True)
-    writer = EpisodeWriter(dst, task_id=card["task"], domain=card["domain"], observation_space=obs_space,
-                           action_space=act_space)  # fmt: skip
+    writer = EpisodeWriter(
+        dst, task_id=card["task"], domain=card["domain"], observation_space=obs_space, action_space=act_space
+    )
     writer.card_extra = {k: card[k] for k in ("collector", "seeds", "random", "source") if k in card}
     found: set[int] = set()
     for path in shard_paths(src):
@@ -144,13 +145,13 @@ def write_subset(src_task_dir, out_root, episode_indices, *, extra: dict | None 
             "rule": "few-shot subset (appendix E): every episode is kept",
             "threshold": None,
             "source_filter": card.get("filter"),
-        },  # fmt: skip
+        },
         finetune_subset={
             "source": str(src),
             "episodes": int(wanted.size),
             "episode_indices": wanted.tolist(),
             **(extra or {}),
-        },  # fmt: skip
+        },
     )
     write_card(dst, out)
     return dst

@@ -10,8 +10,8 @@ counted once; ``trunk`` = transformer blocks only):
 preset          blocks  heads  width  FFN    kv    total          trunk
 ==============  ======  =====  =====  =====  ====  =============  =============
 ``debug``       2       2      32     64     16    1,139,456      21,312
-``tiny``        4       4      128    512    32    5,534,752      1,057,280
-``small``       6       5      320    1280   64    21,247,296     9,863,040
+``tiny``        4       4      128    512    32    6,651,040      1,057,280
+``small``       6       5      320    1280   64    24,038,016     9,863,040
 ``gato-79m``    8       24     768    3072   32    103,433,088    75,601,920
 ``gato-364m``   12      12     1536   6144   128   508,658,304    453,298,176
 ``gato-1.18b``  24      16     2048   8192   128   1,685,161,088  1,611,448,320
@@ -137,8 +137,10 @@ class GatoConfig:
         if not isinstance(self.value_octaves, int) or not 0 <= self.value_octaves <= 16:
             raise ValueError(f"GatoConfig.value_octaves must be an int in [0, 16], got {self.value_octaves!r}")
         if not self.observation_lookup and not self.value_embedding:
-            raise ValueError("GatoConfig.observation_lookup=False needs value_embedding=True (nothing else carries "
-                             "a continuous observation's value)")  # fmt: skip
+            raise ValueError(
+                "GatoConfig.observation_lookup=False needs value_embedding=True (nothing else carries "
+                "a continuous observation's value)"
+            )
         if self.vocab_size < VOCAB_SIZE:
             raise ValueError(f"GatoConfig.vocab_size={self.vocab_size} is smaller than the token layout's {VOCAB_SIZE}")
 

@@ -161,8 +161,13 @@ class GatoModel(nn.Module):
                 nn.init.zeros_(module.bias)
 
     # ---- forward -------------------------------------------------------------------------------------
-    def forward(self, batch: dict, cache: KVCache | None = None, logits: str = "targets",
-                vocab_range: tuple[int, int] | None = None) -> GatoOutput:  # fmt: skip
+    def forward(
+        self,
+        batch: dict,
+        cache: KVCache | None = None,
+        logits: str = "targets",
+        vocab_range: tuple[int, int] | None = None,
+    ) -> GatoOutput:
         """Run on a batch dict (``docs/design.md``).
 
         Without a cache attention is plain causal: training batches pad only at the end, so ``valid`` is

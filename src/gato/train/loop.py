@@ -71,11 +71,16 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         changes["stochastic_depth"] = cfg.stochastic_depth
     elif cfg.finetune:
         changes["stochastic_depth"] = 0.0  # appendix E: dropout only
-    for flag, key in (("zero_action_inputs", "zero_action_inputs"), ("value_embedding", "value_embedding"),
-                      ("value_output", "value_output"), ("kind_embedding", "kind_embedding"),
-                      ("observation_lookup", "observation_lookup"), ("timestep_summary", "timestep_summary"),
-                      ("value_octaves", "value_octaves"),
-                      ("label_sigma", "continuous_label_sigma")):  # fmt: skip
+    for flag, key in (
+        ("zero_action_inputs", "zero_action_inputs"),
+        ("value_embedding", "value_embedding"),
+        ("value_output", "value_output"),
+        ("kind_embedding", "kind_embedding"),
+        ("observation_lookup", "observation_lookup"),
+        ("timestep_summary", "timestep_summary"),
+        ("value_octaves", "value_octaves"),
+        ("label_sigma", "continuous_label_sigma"),
+    ):
         if getattr(cfg, flag) is not None:  # None keeps the preset's (or the checkpoint's) value
             changes[key] = getattr(cfg, flag)
     if cfg.no_rope:
@@ -198,8 +203,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     show = info.is_main and cfg.progress
     if budget_s is not None:  # on the clock the step count is open-ended: the bar counts training seconds
         fmt = "{l_bar}{bar}| {n:.0f}/{total:.0f} s of training{postfix}"
-        bar = tqdm(total=budget_s, initial=min(prior_s, budget_s), disable=not show,
-                   dynamic_ncols=True, bar_format=fmt)  # fmt: skip
+        bar = tqdm(total=budget_s, initial=min(prior_s, budget_s), disable=not show, dynamic_ncols=True, bar_format=fmt)
     else:
         bar = tqdm(total=cfg.steps, initial=start, disable=not show, dynamic_ncols=True)
     history: list[dict] = []

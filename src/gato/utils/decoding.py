@@ -1,4 +1,4 @@
-"""Names of the greedy decodes of a continuous action dimension (:func:`gato.evaluate.sampling.sample_restricted`).
+"""Names of the greedy decodes of a continuous action dimension (:func:`gato.inference.sampling.sample_restricted`).
 
 Torch-free, so the command line can offer them without importing torch.
 """

@@ -150,8 +150,7 @@ def plot_maps(maps: list[UnitMap], path, *, heads=None, title: str = "") -> None
     bad = [h for h in heads if not 0 <= h < n_head]
     if bad:
         raise ValueError(f"heads {bad} outside [0, {n_head})")
-    fig, axes = subplots(len(maps), len(heads) + 1, figsize=(1.9 * (len(heads) + 1), 1.9 * len(maps)),
-                         squeeze=False)  # fmt: skip
+    fig, axes = subplots(len(maps), len(heads) + 1, figsize=(1.9 * (len(heads) + 1), 1.9 * len(maps)), squeeze=False)
     for r, m in enumerate(maps):
         axes[r, 0].imshow(m.frame)
         axes[r, 0].set_ylabel(f"tokens {m.start}-{m.end}", fontsize=7)

@@ -42,11 +42,13 @@ def run(args: argparse.Namespace) -> int:
     from gato.vl.corpus import parse_sources
 
     sources = parse_sources(args.text_sources)
-    require([
-        ("--n-train", args.n_train, args.n_train >= 1, ">= 1"),
-        ("--n-heldout", args.n_heldout, args.n_heldout >= 1, ">= 1"),
-        ("--vocab-size", args.vocab_size, args.vocab_size >= 2, ">= 2"),
-    ])  # fmt: skip
+    require(
+        [
+            ("--n-train", args.n_train, args.n_train >= 1, ">= 1"),
+            ("--n-heldout", args.n_heldout, args.n_heldout >= 1, ">= 1"),
+            ("--vocab-size", args.vocab_size, args.vocab_size >= 2, ">= 2"),
+        ]
+    )
     out = Path(args.out)
     summary: dict = {}
     if "text" in parts:

@@ -66,8 +66,15 @@ def read_coco_captions(annotations_json) -> list[dict]:
     return images
 
 
-def load_coco_captions(annotations_json, image_dir, *, max_side: int = 224, upscale: bool = False,
-                       limit: int | None = None, skip_missing: bool = False) -> list[ImageTextExample]:  # fmt: skip
+def load_coco_captions(
+    annotations_json,
+    image_dir,
+    *,
+    max_side: int = 224,
+    upscale: bool = False,
+    limit: int | None = None,
+    skip_missing: bool = False,
+) -> list[ImageTextExample]:
     """Examples of a COCO captions file (images without captions are left out). A missing image file raises
     ``FileNotFoundError`` unless ``skip_missing``; ``meta`` keeps the file name, COCO id and sizes."""
     image_dir = Path(image_dir)
@@ -85,18 +92,34 @@ def load_coco_captions(annotations_json, image_dir, *, max_side: int = 224, upsc
         with Image.open(path) as pil:
             orig = (pil.height, pil.width)
             arr, content = fit_image(pil, max_side, upscale=upscale)
-        meta = {"coco_id": im["id"], "file_name": im["file_name"], "original_hw": list(orig),
-                "content_hw": list(content)}  # fmt: skip
+        meta = {
+            "coco_id": im["id"],
+            "file_name": im["file_name"],
+            "original_hw": list(orig),
+            "content_hw": list(content),
+        }
         out.append(ImageTextExample(int(im["id"]), arr, im["captions"], meta=meta))
     return out
 
 
-def build_coco_captions(out_dir, train: tuple, heldout: tuple, *, task_id: str = "vision/coco-captions",
-                        max_side: int = 224, limit: int | None = None) -> Path:  # fmt: skip
+def build_coco_captions(
+    out_dir,
+    train: tuple,
+    heldout: tuple,
+    *,
+    task_id: str = "vision/coco-captions",
+    max_side: int = 224,
+    limit: int | None = None,
+) -> Path:
     """Write a COCO-layout dataset as an ``image-text`` task: ``train`` and ``heldout`` are
     ``(annotations_json, image_dir)`` pairs (e.g. ``captions_train2017.json`` / ``captions_val2017.json``)."""
-    splits = {name: load_coco_captions(js, d, max_side=max_side, limit=limit)
-              for name, (js, d) in (("train", train), ("heldout", heldout))}  # fmt: skip
-    extra = {"licence": LICENCE, "source": {"train": [str(p) for p in train], "heldout": [str(p) for p in heldout]},
-             "max_side": max_side}  # fmt: skip
+    splits = {
+        name: load_coco_captions(js, d, max_side=max_side, limit=limit)
+        for name, (js, d) in (("train", train), ("heldout", heldout))
+    }
+    extra = {
+        "licence": LICENCE,
+        "source": {"train": [str(p) for p in train], "heldout": [str(p) for p in heldout]},
+        "max_side": max_side,
+    }
     return write_examples(out_dir, task_id, "captions", splits, extra)

@@ -105,8 +105,9 @@ def windows_nll(model, windows, seq_len: int, batch_size: int = 8) -> tuple[floa
     return nll, n
 
 
-def evaluate_text_task(gen: Generator, task_dir, *, max_examples: int, seed: int, seq_len: int,
-                       batch_size: int = 8) -> dict:  # fmt: skip
+def evaluate_text_task(
+    gen: Generator, task_dir, *, max_examples: int, seed: int, seq_len: int, batch_size: int = 8
+) -> dict:
     from gato.vl.metrics import text_metrics
     from gato.vl.store import read_documents
 
@@ -133,9 +134,18 @@ def _heldout_subset(task_dir, max_examples: int, seed: int):
     return [exs[int(i)] for i in order]
 
 
-def evaluate_image_text_task(gen: Generator, task_dir, card: dict, *, max_examples: int, seed: int,
-                             temperature: float = 0.0, max_new_tokens: int | None = None, batch_size: int = 32,
-                             n_samples: int = 3) -> dict:  # fmt: skip
+def evaluate_image_text_task(
+    gen: Generator,
+    task_dir,
+    card: dict,
+    *,
+    max_examples: int,
+    seed: int,
+    temperature: float = 0.0,
+    max_new_tokens: int | None = None,
+    batch_size: int = 32,
+    n_samples: int = 3,
+) -> dict:
     from gato.vl.metrics import caption_metrics, vqa_accuracy
     from gato.vl.sequences import caption_prompt
 
@@ -146,15 +156,28 @@ def evaluate_image_text_task(gen: Generator, task_dir, card: dict, *, max_exampl
     vqa = kind == "vqa"
     prompts = [caption_prompt(gen.tokenizer, e.image, e.question if vqa else None) for e in exs]
     budget = max_new_tokens or (ANSWER_TOKENS if vqa else CAPTION_TOKENS)
-    texts = generate_text(gen, prompts, max_new_tokens=budget, temperature=temperature,
-                          seed=seed if temperature > 0 else None, batch_size=batch_size)  # fmt: skip
+    texts = generate_text(
+        gen,
+        prompts,
+        max_new_tokens=budget,
+        temperature=temperature,
+        seed=seed if temperature > 0 else None,
+        batch_size=batch_size,
+    )
     refs = [e.answers if vqa else e.captions for e in exs]
     if vqa:
         metrics = {"vqa_accuracy": vqa_accuracy(texts, refs), "n": len(exs)}
     else:
         metrics = caption_metrics(texts, refs)
-    samples = [{"example_id": int(e.example_id), **({"question": e.question} if vqa else {}), "generated": t,
-                "references": list(r)} for e, t, r in zip(exs[:n_samples], texts, refs)]  # fmt: skip
+    samples = [
+        {
+            "example_id": int(e.example_id),
+            **({"question": e.question} if vqa else {}),
+            "generated": t,
+            "references": list(r),
+        }
+        for e, t, r in zip(exs[:n_samples], texts, refs)
+    ]
     return {"kind": kind, **metrics, "empty_outputs": int(sum(not t for t in texts)), "samples": samples}
 
 
@@ -187,8 +210,9 @@ def evaluate_vl(
     for d, card in vl_task_dirs(task_dirs):
         t0 = time.perf_counter()
         if card["format"] == "text":
-            r = evaluate_text_task(gen, d, max_examples=max_examples, seed=seed, seq_len=L,
-                                   batch_size=max(1, batch_size // 4))  # fmt: skip
+            r = evaluate_text_task(
+                gen, d, max_examples=max_examples, seed=seed, seq_len=L, batch_size=max(1, batch_size // 4)
+            )
         else:
             kw = dict(temperature=temperature, max_new_tokens=max_new_tokens, batch_size=batch_size)
             r = evaluate_image_text_task(gen, d, card, max_examples=max_examples, seed=seed, n_samples=n_samples, **kw)

@@ -20,8 +20,13 @@ import numpy as np
 from gato.vl.store import ImageTextExample, write_examples
 
 TASK_FRAMES = "vision/babyai-frames"
-LEVELS = ("BabyAI-GoToLocal-v0", "BabyAI-GoToObj-v0", "BabyAI-PickupLoc-v0", "BabyAI-PutNextLocal-v0",
-          "BabyAI-GoToRedBlueBall-v0")  # fmt: skip
+LEVELS = (
+    "BabyAI-GoToLocal-v0",
+    "BabyAI-GoToObj-v0",
+    "BabyAI-PickupLoc-v0",
+    "BabyAI-PutNextLocal-v0",
+    "BabyAI-GoToRedBlueBall-v0",
+)
 """Single-room 8x8 levels: every mission object is visible in the full frame."""
 HELDOUT_SEED_OFFSET = 10_000_000
 LICENCE = "Rendered with minigrid (Apache-2.0) by this project; no third-party content."
@@ -55,15 +60,24 @@ def babyai_frame_examples(n: int, split: str, levels=LEVELS, tile_size: int = 8,
     return out
 
 
-def build_babyai_frames(out_dir, n_train: int = 10_000, n_heldout: int = 1_000, levels=LEVELS,
-                        tile_size: int = 8) -> Path:  # fmt: skip
+def build_babyai_frames(
+    out_dir, n_train: int = 10_000, n_heldout: int = 1_000, levels=LEVELS, tile_size: int = 8
+) -> Path:
     """Write ``vision/babyai-frames`` (train + held-out, format ``image-text``, kind ``captions``)."""
     t0 = time.perf_counter()
-    splits = {"train": babyai_frame_examples(n_train, "train", levels, tile_size),
-              "heldout": babyai_frame_examples(n_heldout, "heldout", levels, tile_size)}  # fmt: skip
+    splits = {
+        "train": babyai_frame_examples(n_train, "train", levels, tile_size),
+        "heldout": babyai_frame_examples(n_heldout, "heldout", levels, tile_size),
+    }
     from importlib.metadata import version
 
-    extra = {"licence": LICENCE, "generator": "gato.vl.frames", "levels": list(levels), "tile_size": tile_size,
-             "minigrid": version("minigrid"), "heldout_seed_offset": HELDOUT_SEED_OFFSET,
-             "build_s": round(time.perf_counter() - t0, 2)}  # fmt: skip
+    extra = {
+        "licence": LICENCE,
+        "generator": "gato.vl.frames",
+        "levels": list(levels),
+        "tile_size": tile_size,
+        "minigrid": version("minigrid"),
+        "heldout_seed_offset": HELDOUT_SEED_OFFSET,
+        "build_s": round(time.perf_counter() - t0, 2),
+    }
     return write_examples(out_dir, TASK_FRAMES, "captions", splits, extra)

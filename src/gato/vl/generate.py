@@ -3,7 +3,7 @@
 Gato decides from its context which modality to emit (§2); for text it is a language model whose next text
 token is sampled "autoregressively one token at a time" as in deployment (§2.4). Here every sampled id is
 restricted to the tokenizer's text range ``[0, text_vocab)``: the logits of continuous-value, separator and
-unused text ids never win (:func:`gato.evaluate.sampling.sample_restricted`, greedy at temperature 0, else
+unused text ids never win (:func:`gato.inference.sampling.sample_restricted`, greedy at temperature 0, else
 exact softmax sampling at the temperature; the paper samples captions at 0.9). A row stops at EOS (not
 returned), after ``max_new_tokens`` or when ``stop(row, ids)`` says so.
 
@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gato.evaluate.sampling import sample_restricted
 from gato.inference.batch import left_padded_batch, token_batch
 from gato.inference.checkpoint import DEFAULT_MAX_CONTEXT, load_pretrained
+from gato.inference.sampling import sample_restricted
 from gato.tokenizers.constants import KIND_TEXT, TEXT_VOCAB
 from gato.tokenizers.sequence import TokenSequence, collate
 from gato.tokenizers.text import MODEL_FILE
@@ -199,9 +199,17 @@ def generate_text(
     texts: list[str] = []
     for a in range(0, len(prompts), max(1, batch_size)):
         chunk = prompts[a : a + batch_size]
-        ids = generate(gen.model, chunk, eos_id=tok.eos_id, text_vocab=tok.vocab_size, max_new_tokens=max_new_tokens,
-                       temperature=temperature, generators=row_generators(seed, len(chunk), a), stop=stop,
-                       banned_ids=[i for i in (getattr(tok, "unk_id", -1), tok.bos_id) if i != tok.eos_id])  # fmt: skip
+        ids = generate(
+            gen.model,
+            chunk,
+            eos_id=tok.eos_id,
+            text_vocab=tok.vocab_size,
+            max_new_tokens=max_new_tokens,
+            temperature=temperature,
+            generators=row_generators(seed, len(chunk), a),
+            stop=stop,
+            banned_ids=[i for i in (getattr(tok, "unk_id", -1), tok.bos_id) if i != tok.eos_id],
+        )
         for row in ids:
             text = tok.decode(row)
             if stop_text and stop_text in text:
@@ -227,8 +235,15 @@ class Dialogue:
     ends at EOS, at ``max_tokens`` or when the model starts the next ``User:`` turn. The oldest turns are
     dropped (then the preamble is cut from the left) so that context plus reply fit ``gen.max_context``."""
 
-    def __init__(self, gen: Generator, preamble: str = DEFAULT_PREAMBLE, *, max_tokens: int = 64,
-                 temperature: float = 0.9, seed: int | None = None):  # fmt: skip
+    def __init__(
+        self,
+        gen: Generator,
+        preamble: str = DEFAULT_PREAMBLE,
+        *,
+        max_tokens: int = 64,
+        temperature: float = 0.9,
+        seed: int | None = None,
+    ):
         if max_tokens < 1 or max_tokens >= gen.max_context:
             raise ValueError(f"max_tokens must be in [1, max_context={gen.max_context}), got {max_tokens}")
         self.gen, self.preamble = gen, " ".join(str(preamble).split())
@@ -252,7 +267,13 @@ class Dialogue:
     def reply(self, message: str) -> str:
         seed = None if self.seed is None else self.seed + len(self.turns)
         prompt = text_sequence(self.context_ids(message))
-        text = generate_text(self.gen, [prompt], max_new_tokens=self.max_tokens, temperature=self.temperature,
-                             seed=seed, stop_text=f"{USER}:")[0]  # fmt: skip
+        text = generate_text(
+            self.gen,
+            [prompt],
+            max_new_tokens=self.max_tokens,
+            temperature=self.temperature,
+            seed=seed,
+            stop_text=f"{USER}:",
+        )[0]
         self.turns.append((" ".join(str(message).split()), text))
         return text

@@ -40,8 +40,13 @@ def text_metrics(nll_nats, n_tokens, n_bytes) -> dict:
         raise ValueError(f"n_tokens ({tok}) and n_bytes ({byt}) must be positive")
     if nll < 0:
         raise ValueError(f"nll_nats must be a sum of non-negative NLLs, got {nll}")
-    return {"nll_per_token": nll / tok, "perplexity": math.exp(nll / tok), "bits_per_byte": nll / math.log(2) / byt,
-            "tokens": int(tok), "bytes": int(byt)}  # fmt: skip
+    return {
+        "nll_per_token": nll / tok,
+        "perplexity": math.exp(nll / tok),
+        "bits_per_byte": nll / math.log(2) / byt,
+        "tokens": int(tok),
+        "bytes": int(byt),
+    }
 
 
 # ---- tokenization and normalization ------------------------------------------------------------------------
@@ -152,8 +157,12 @@ def cider_d(candidates: Sequence[str], references: Sequence[Sequence[str]], n: i
 def caption_metrics(candidates: Sequence[str], references: Sequence[Sequence[str]]) -> dict:
     """Exact match, BLEU-1..4 and CIDEr-D of a whole evaluation set."""
     b = bleu(candidates, references)
-    return {"exact_match": exact_match(candidates, references), **{f"bleu{k}": b[f"bleu{k}"] for k in range(1, 5)},
-            "cider_d": cider_d(candidates, references)[0], "n": len(candidates)}  # fmt: skip
+    return {
+        "exact_match": exact_match(candidates, references),
+        **{f"bleu{k}": b[f"bleu{k}"] for k in range(1, 5)},
+        "cider_d": cider_d(candidates, references)[0],
+        "n": len(candidates),
+    }
 
 
 # ---- VQA ---------------------------------------------------------------------------------------------------

@@ -41,8 +41,17 @@ def _quote(text: str) -> str:
     return f"*{md_escape(text)}*" if text.strip() else "*(empty)*"
 
 
-def demo_samples(run_dir, data_dir, seed: int = 0, *, n_captions: int = 3, n_vqa: int = 3, temperature: float = 0.9,
-                 tokenizer=None, chat_messages=CHAT_MESSAGES) -> dict[str, list[str]]:  # fmt: skip
+def demo_samples(
+    run_dir,
+    data_dir,
+    seed: int = 0,
+    *,
+    n_captions: int = 3,
+    n_vqa: int = 3,
+    temperature: float = 0.9,
+    tokenizer=None,
+    chat_messages=CHAT_MESSAGES,
+) -> dict[str, list[str]]:
     """Generated samples of the checkpoint in ``run_dir`` (a run or checkpoint directory, or a Generator) on
     the tasks under ``data_dir`` (module docstring)."""
     from gato.vl.evaluate import vl_task_dirs
@@ -59,8 +68,13 @@ def demo_samples(run_dir, data_dir, seed: int = 0, *, n_captions: int = 3, n_vqa
     if picked is not None and n_captions > 0:
         d, card = picked
         exs = read_examples(d, "heldout")[:n_captions]
-        texts = generate_text(gen, [caption_prompt(gen.tokenizer, e.image) for e in exs], temperature=temperature,
-                              seed=seed, max_new_tokens=48)  # fmt: skip
+        texts = generate_text(
+            gen,
+            [caption_prompt(gen.tokenizer, e.image) for e in exs],
+            temperature=temperature,
+            seed=seed,
+            max_new_tokens=48,
+        )
         out["captions"] = [
             f"`{card['task']}` held-out #{e.example_id}: {_quote(t)} (reference: {md_escape(e.captions[0])})"
             for e, t in zip(exs, texts)
@@ -77,7 +91,12 @@ def demo_samples(run_dir, data_dir, seed: int = 0, *, n_captions: int = 3, n_vqa
             for e, t in zip(exs, texts)
         ]
     if chat_messages:
-        dialogue = Dialogue(gen, DEFAULT_PREAMBLE, max_tokens=min(48, gen.max_context // 4), temperature=temperature,
-                            seed=seed + CHAT_SEED_OFFSET)  # fmt: skip
+        dialogue = Dialogue(
+            gen,
+            DEFAULT_PREAMBLE,
+            max_tokens=min(48, gen.max_context // 4),
+            temperature=temperature,
+            seed=seed + CHAT_SEED_OFFSET,
+        )
         out["chat"] = [f"**User:** {md_escape(m)} **Gato:** {_quote(dialogue.reply(m))}" for m in chat_messages]
     return out

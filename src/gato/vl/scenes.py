@@ -245,15 +245,20 @@ def make_vqa_examples(n: int, split: str, seed: int = 0, cfg: SceneConfig = Scen
     return out
 
 
-def build_synthetic_vl(out_dir, n_train: int = 10_000, n_heldout: int = 1_000, seed: int = 0,
-                       cfg: SceneConfig = SceneConfig()) -> dict[str, Path]:  # fmt: skip
+def build_synthetic_vl(
+    out_dir, n_train: int = 10_000, n_heldout: int = 1_000, seed: int = 0, cfg: SceneConfig = SceneConfig()
+) -> dict[str, Path]:
     """Write ``vision/captions-synthetic`` and ``vision/vqa-synthetic`` (train + held-out) under ``out_dir``."""
     result = {}
     for task, kind, make in ((TASK_CAPTIONS, "captions", make_caption_examples), (TASK_VQA, "vqa", make_vqa_examples)):
         t0 = time.perf_counter()
         splits = {"train": make(n_train, "train", seed, cfg), "heldout": make(n_heldout, "heldout", seed, cfg)}
-        extra = {"licence": LICENCE, "generator": "gato.vl.scenes", "seed": seed,
-                 "config": {**cfg.__dict__, "heldout_pairs": [list(p) for p in cfg.heldout_pairs]},
-                 "build_s": round(time.perf_counter() - t0, 2)}  # fmt: skip
+        extra = {
+            "licence": LICENCE,
+            "generator": "gato.vl.scenes",
+            "seed": seed,
+            "config": {**cfg.__dict__, "heldout_pairs": [list(p) for p in cfg.heldout_pairs]},
+            "build_s": round(time.perf_counter() - t0, 2),
+        }
         result[task] = write_examples(out_dir, task, kind, splits, extra)
     return result

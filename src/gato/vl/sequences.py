@@ -54,10 +54,18 @@ def image_tokens(image: np.ndarray) -> TokenSequence:
     if m > MAX_OBS_POSITION:
         raise ValueError(f"image {img.shape[:2]} has {m} patches, more than the {MAX_OBS_POSITION} obs positions")
     rows, cols = _intervals(img.shape[0], img.shape[1])
-    return TokenSequence(tokens=np.zeros(m, np.int32), kind=np.full(m, KIND_IMAGE, np.uint8),
-                         is_action=np.zeros(m, bool), loss_mask=np.zeros(m, bool), obs_pos=np.arange(m, dtype=np.int16),
-                         timestep=np.full(m, -1, np.int32), patch_rows=rows, patch_cols=cols,
-                         patch_index=np.arange(m, dtype=np.int32), patches=patches)  # fmt: skip
+    return TokenSequence(
+        tokens=np.zeros(m, np.int32),
+        kind=np.full(m, KIND_IMAGE, np.uint8),
+        is_action=np.zeros(m, bool),
+        loss_mask=np.zeros(m, bool),
+        obs_pos=np.arange(m, dtype=np.int16),
+        timestep=np.full(m, -1, np.int32),
+        patch_rows=rows,
+        patch_cols=cols,
+        patch_index=np.arange(m, dtype=np.int32),
+        patches=patches,
+    )
 
 
 def pair_sequence(image: np.ndarray, context_ids, target_ids) -> TokenSequence:
@@ -81,9 +89,18 @@ def pair_sequence(image: np.ndarray, context_ids, target_ids) -> TokenSequence:
     rows[:m], cols[:m] = img.patch_rows, img.patch_cols
     patch_index = np.full(n, -1, np.int32)
     patch_index[:m] = img.patch_index
-    return TokenSequence(tokens=tokens, kind=kind, is_action=np.zeros(n, bool), loss_mask=loss, obs_pos=obs_pos,
-                         timestep=np.full(n, -1, np.int32), patch_rows=rows, patch_cols=cols,
-                         patch_index=patch_index, patches=img.patches)  # fmt: skip
+    return TokenSequence(
+        tokens=tokens,
+        kind=kind,
+        is_action=np.zeros(n, bool),
+        loss_mask=loss,
+        obs_pos=obs_pos,
+        timestep=np.full(n, -1, np.int32),
+        patch_rows=rows,
+        patch_cols=cols,
+        patch_index=patch_index,
+        patches=img.patches,
+    )
 
 
 def _eos(tokenizer) -> np.ndarray:
@@ -131,8 +148,16 @@ def group_indices(n: int, pairs: int, rng: np.random.Generator) -> list[np.ndarr
     return [order[i : i + pairs] for i in range(0, n, pairs)]
 
 
-def load_image_text_task(task_dir, card: dict, text_tokenizer, *, split: str = "train",
-                         pairs: int = PAIRS_PER_SEQUENCE, seed: int = 0, groupings: int = 1) -> TaskData:  # fmt: skip
+def load_image_text_task(
+    task_dir,
+    card: dict,
+    text_tokenizer,
+    *,
+    split: str = "train",
+    pairs: int = PAIRS_PER_SEQUENCE,
+    seed: int = 0,
+    groupings: int = 1,
+) -> TaskData:
     """Examples of ``split`` as 5-pair TokenSequences (module docstring). ``groupings`` > 1 repeats the
     random grouping with fresh partners and reference choices (more variety, ``groupings`` x the memory)."""
     if text_tokenizer is None:
@@ -173,8 +198,9 @@ register_format("image-text", image_text_format())
 
 
 # ---- evaluation inputs -------------------------------------------------------------------------------------
-def caption_prompt(tokenizer, image: np.ndarray, question: str | None = None,
-                   context: Sequence[ImageTextExample] = ()) -> TokenSequence:  # fmt: skip
+def caption_prompt(
+    tokenizer, image: np.ndarray, question: str | None = None, context: Sequence[ImageTextExample] = ()
+) -> TokenSequence:
     """Input for generating a caption (or, with ``question``, an answer): optional solved ``context`` pairs,
     then the image patches and the question tokens. The model continues with text until EOS."""
     parts = [example_pair(tokenizer, ex) for ex in context]

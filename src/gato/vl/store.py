@@ -159,9 +159,15 @@ def table_to_examples(table: pa.Table) -> list[ImageTextExample]:
         if img.size != h * w * 3:
             raise ValueError(f"example {t['example_id'][i]}: {img.size} pixel bytes for a {h}x{w}x3 image")
         out.append(
-            ImageTextExample(t["example_id"][i], img.reshape(h, w, 3), t["captions"][i], t["question"][i],
-                             t["answers"][i], json.loads(t["meta"][i] or "{}"))
-        )  # fmt: skip
+            ImageTextExample(
+                t["example_id"][i],
+                img.reshape(h, w, 3),
+                t["captions"][i],
+                t["question"][i],
+                t["answers"][i],
+                json.loads(t["meta"][i] or "{}"),
+            )
+        )
     return out
 
 
