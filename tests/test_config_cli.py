@@ -18,20 +18,19 @@ from gato.utils.config_cli import add_config_arguments, cli_fields, config_from_
 
 
 def _cases():
-    from gato.commands import finetune, scaling
     from gato.demo.pipeline import DemoConfig
     from gato.evaluate.config import SuiteConfig
     from gato.finetune.runner import FinetuneConfig
     from gato.finetune.scaling import ScalingConfig
     from gato.train.config import TrainConfig
 
-    # (command, dataclass, metadata given beside it, flags of the command that are no field of it)
+    # (command, dataclass, flags of the command that are no field of it)
     return [
-        ("train", TrainConfig, None, set()),
-        ("eval", SuiteConfig, None, {"tasks_module"}),
-        ("demo", DemoConfig, None, set()),
-        ("finetune", FinetuneConfig, finetune.field_help(), {"tasks_module"}),
-        ("scaling", ScalingConfig, scaling.field_help(), set()),
+        ("train", TrainConfig, set()),
+        ("eval", SuiteConfig, {"tasks_module"}),
+        ("demo", DemoConfig, set()),
+        ("finetune", FinetuneConfig, {"tasks_module"}),
+        ("scaling", ScalingConfig, set()),
     ]
 
 
@@ -54,10 +53,10 @@ def _default(f: dataclasses.Field):
     return None if f.default is MISSING else f.default
 
 
-@pytest.mark.parametrize("command, cls, meta, others", CASES, ids=IDS)
-def test_flags_are_the_fields_with_their_help_and_default(command, cls, meta, others):
+@pytest.mark.parametrize("command, cls, others", CASES, ids=IDS)
+def test_flags_are_the_fields_with_their_help_and_default(command, cls, others):
     options = _options(_subparser(command))
-    flagged = {f.name: (f, m) for f, m in cli_fields(cls, meta)}
+    flagged = {f.name: (f, m) for f, m in cli_fields(cls)}
     assert set(options) - others == set(flagged)
     for name, (f, m) in flagged.items():
         action = options[name]
@@ -113,14 +112,14 @@ def _argv(values: dict) -> list[str]:
     return argv
 
 
-@pytest.mark.parametrize("command, cls, meta, others", CASES, ids=IDS)
-def test_argv_to_config_round_trips(command, cls, meta, others):
+@pytest.mark.parametrize("command, cls, others", CASES, ids=IDS)
+def test_argv_to_config_round_trips(command, cls, others):
     hints = typing.get_type_hints(cls)
-    values = {f.name: _sample(f, hints[f.name], m) for f, m in cli_fields(cls, meta)}
+    values = {f.name: _sample(f, hints[f.name], m) for f, m in cli_fields(cls)}
     parser = build_parser()
     assert config_from_args(parser.parse_args([command, *_argv(values)]), cls) == cls(**values)
     # only the required flags given: every other field keeps the dataclass default
-    required = {f.name: values[f.name] for f, _ in cli_fields(cls, meta) if f.default is f.default_factory is MISSING}
+    required = {f.name: values[f.name] for f, _ in cli_fields(cls) if f.default is f.default_factory is MISSING}
     assert config_from_args(parser.parse_args([command, *_argv(required)]), cls) == cls(**required)
 
 
@@ -267,16 +266,13 @@ def test_required_false_leaves_missing_fields_to_the_command():
     assert args.name is None and missing_flags(args, _Toy) == ["--name"]
 
 
-def test_a_flag_without_help_or_a_stale_meta_entry_is_refused():
+def test_a_flag_without_help_is_refused():
     @dataclass
     class NoHelp:
         x: int = 1
 
     with pytest.raises(TypeError, match=r"NoHelp.x has no help text for --x"):
         add_config_arguments(argparse.ArgumentParser(), NoHelp)
-    add_config_arguments(argparse.ArgumentParser(), NoHelp, {"x": "an x"})
-    with pytest.raises(TypeError, match="NoHelp has no field y"):
-        add_config_arguments(argparse.ArgumentParser(), NoHelp, {"x": "an x", "y": "gone"})
 
     @dataclass
     class OnSwitch:

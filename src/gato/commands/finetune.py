@@ -23,51 +23,13 @@ NAME = "finetune"
 HELP = "few-shot fine-tuning on a held-out task (appendix E); 'plot' draws score vs demonstrations"
 
 
-def field_help() -> dict:
-    """Help and choices of :class:`gato.finetune.runner.FinetuneConfig`'s fields, which carry no metadata
-    themselves; types and defaults come from the dataclass (:mod:`gato.utils.config_cli`)."""
-    from gato.utils.precision import PRECISIONS
-    from gato.utils.seeds import EVAL_SEED_BASE
-
-    return {
-        "checkpoint": "pretrained checkpoint dir (model.safetensors) or a training run dir",
-        "task": "task id to fine-tune on (held out from the checkpoint's pretraining)",
-        "data": "dataset dir holding the task's episodes (the task dir or its parent)",
-        "episodes": "few-shot subset size N: a level of the cascade 1000, 100, 10, 5, 3, 1",
-        "out": "output dir: finetune_results.json, data/ (the subset), train/ (checkpoints)",
-        "steps": "gradient steps (appendix E: 10,000)",
-        "eval_every": "evaluate every K steps (appendix E: 100)",
-        "eval_episodes": "rollouts averaged per evaluation (appendix E: 10)",
-        "eval_batch": "environments stepped at once (default: min(16, eval episodes))",
-        "eval_seed": f"evaluation k uses episode seeds EVAL_SEED + k * E + i (default: {EVAL_SEED_BASE}, apart "
-        "from the collection seeds)",
-        "from_scratch": "same architecture from random init (higher constant lr)",
-        "seed": "cascade series (appendix E uses 3: 0, 1, 2) and training seed",
-        "batch_size": "sequences per step (default: 64 on GPU, the preset's on CPU)",
-        "seq_len": "tokens per sequence (default: the checkpoint's training length)",
-        "lr": "constant Adam lr (default: 1e-5; scratch: the preset's pretraining lr)",
-        "max_context": "evaluation context in tokens (default: --seq-len)",
-        "preselect": "best episodes by return kept before the cascade (appendix E)",
-        "window": "moving-average window over evaluations (appendix E: 5)",
-        "tokenizer": "SentencePiece model for text observations (default: the checkpoint's)",
-        "device": {"help": "torch device: auto (CUDA when available), cpu or cuda", "choices": ("auto", "cpu", "cuda")},
-        "precision": {
-            "help": "auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
-            "else fp32",
-            "choices": PRECISIONS,
-        },
-        "allow_seen_task": "skip the check that the checkpoint never trained on --task",
-        "num_threads": "torch CPU threads (0: PyTorch's default)",
-    }
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gato.commands._options import TaskModules
     from gato.finetune.runner import FinetuneConfig
     from gato.utils.config_cli import add_config_arguments
 
     # not required by argparse: the plot and heldout-dirs actions need none of them (run() checks them)
-    add_config_arguments(parser, FinetuneConfig, field_help(), required=False)
+    add_config_arguments(parser, FinetuneConfig, required=False)
     TaskModules.add_arguments(parser)
     sub = parser.add_subparsers(dest="finetune_action", metavar="{plot,heldout-dirs}")
     p = sub.add_parser("plot", help="score vs number of demonstrations from finetune_results.json files")

@@ -19,42 +19,11 @@ NAME = "scaling"
 HELP = "train several presets for the same tokens; loss and normalized score vs tokens (figure 8)"
 
 
-def field_help() -> dict:
-    """Help and choices of :class:`gato.finetune.scaling.ScalingConfig`'s fields, which carry no metadata
-    themselves; types and defaults come from the dataclass (:mod:`gato.utils.config_cli`)."""
-    from gato.utils.precision import PRECISIONS
-    from gato.utils.seeds import EVAL_SEED_BASE
-
-    return {
-        "presets": "model presets, e.g. tiny small (or gato-79m gato-364m gato-1.18b)",
-        "tokens": "training tokens per preset (steps = tokens / (batch x seq_len))",
-        "data": "dataset dirs for the training sampler (as gato train --data)",
-        "out": "output dir: one run dir per preset, scaling.json, scaling.png",
-        "batch_size": "global batch in sequences (default: each preset's)",
-        "seq_len": "sequence length, shared by all presets (default: the presets')",
-        "eval_points": "checkpoints evaluated per preset (evenly spaced)",
-        "eval_tasks": {"help": "agent task ids / globs to score (default: every agent task in --data)", "nargs": "*"},
-        "eval_episodes": "rollouts per task per checkpoint",
-        "eval_batch": "environments stepped at once",
-        "seed": f"training seed; evaluation episode i uses env seed {EVAL_SEED_BASE} + SEED + i (apart from the "
-        "collection seeds)",
-        "device": {"help": "torch device: auto (CUDA when available), cpu or cuda", "choices": ("auto", "cpu", "cuda")},
-        "precision": {
-            "help": "auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), "
-            "else fp32",
-            "choices": PRECISIONS,
-        },
-        "tokenizer": "SentencePiece model for text data (default: trained by the sampler)",
-        "num_threads": "torch CPU threads per process (0: PyTorch's default)",
-        "progress": {"help": "tqdm progress bars", "negatable": True},
-    }
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gato.finetune.scaling import ScalingConfig
     from gato.utils.config_cli import add_config_arguments
 
-    add_config_arguments(parser, ScalingConfig, field_help())
+    add_config_arguments(parser, ScalingConfig)
 
 
 def run(args: argparse.Namespace) -> int:

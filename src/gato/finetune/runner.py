@@ -30,6 +30,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from gato.utils.config_cli import option
 from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
 from gato.utils.seeds import EVAL_SEED_BASE
 
@@ -40,29 +41,39 @@ SCRATCH_FALLBACK_LR = 1e-4
 
 @dataclass
 class FinetuneConfig:
-    checkpoint: str
-    task: str
-    data: str
-    episodes: int
-    out: str
-    steps: int = 10_000
-    eval_every: int = 100
-    eval_episodes: int = 10
-    eval_batch: int | None = None
-    eval_seed: int = EVAL_SEED_BASE  # apart from collection's seeds (gato.utils.seeds)
-    from_scratch: bool = False
-    seed: int = 0
-    batch_size: int | None = None
-    seq_len: int | None = None
-    lr: float | None = None
-    max_context: int | None = None
-    preselect: int = 2000
-    window: int = 5
-    tokenizer: str | None = None
-    device: str = "auto"
-    precision: str = "auto"  # resolved once by run_finetune (gato.utils.precision)
-    allow_seen_task: bool = False
-    num_threads: int = 0
+    checkpoint: str = option(help="pretrained checkpoint dir (model.safetensors) or a training run dir")
+    task: str = option(help="task id to fine-tune on (held out from the checkpoint's pretraining)")
+    data: str = option(help="dataset dir holding the task's episodes (the task dir or its parent)")
+    episodes: int = option(help="few-shot subset size N: a level of the cascade 1000, 100, 10, 5, 3, 1")
+    out: str = option(help="output dir: finetune_results.json, data/ (the subset), train/ (checkpoints)")
+    steps: int = option(10_000, "gradient steps (appendix E: 10,000)")
+    eval_every: int = option(100, "evaluate every K steps (appendix E: 100)")
+    eval_episodes: int = option(10, "rollouts averaged per evaluation (appendix E: 10)")
+    eval_batch: int | None = option(None, "environments stepped at once (default: min(16, eval episodes))")
+    eval_seed: int = option(
+        EVAL_SEED_BASE,
+        f"evaluation k uses episode seeds EVAL_SEED + k * E + i (default: {EVAL_SEED_BASE}, apart from the "
+        "collection seeds)",
+    )
+    from_scratch: bool = option(False, "same architecture from random init (higher constant lr)")
+    seed: int = option(0, "cascade series (appendix E uses 3: 0, 1, 2) and training seed")
+    batch_size: int | None = option(None, "sequences per step (default: 64 on GPU, the preset's on CPU)")
+    seq_len: int | None = option(None, "tokens per sequence (default: the checkpoint's training length)")
+    lr: float | None = option(None, "constant Adam lr (default: 1e-5; scratch: the preset's pretraining lr)")
+    max_context: int | None = option(None, "evaluation context in tokens (default: --seq-len)")
+    preselect: int = option(2000, "best episodes by return kept before the cascade (appendix E)")
+    window: int = option(5, "moving-average window over evaluations (appendix E: 5)")
+    tokenizer: str | None = option(None, "SentencePiece model for text observations (default: the checkpoint's)")
+    device: str = option(
+        "auto", "torch device: auto (CUDA when available), cpu or cuda", choices=("auto", "cpu", "cuda")
+    )
+    precision: str = option(
+        "auto",
+        "auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), else fp32",
+        choices=PRECISIONS,
+    )
+    allow_seen_task: bool = option(False, "skip the check that the checkpoint never trained on --task")
+    num_threads: int = option(0, "torch CPU threads (0: PyTorch's default)")
 
     def validate(self) -> None:
         from gato.utils.checks import flag_of, require

@@ -19,10 +19,11 @@ once for all presets, and after the last preset rank 0 alone evaluates the check
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from gato.utils.precision import precision_line, resolve_precision
+from gato.utils.config_cli import option
+from gato.utils.precision import PRECISIONS, precision_line, resolve_precision
 from gato.utils.seeds import EVAL_SEED_BASE
 
 SCALING_FILE = "scaling.json"
@@ -31,22 +32,34 @@ SCALING_PNG = "scaling.png"
 
 @dataclass
 class ScalingConfig:
-    presets: list[str]
-    tokens: int
-    data: list[str]
-    out: str
-    batch_size: int | None = None
-    seq_len: int | None = None
-    eval_points: int = 4
-    eval_tasks: list[str] = field(default_factory=list)
-    eval_episodes: int = 5
-    eval_batch: int = 16
-    seed: int = 0
-    device: str = "auto"
-    precision: str = "auto"  # resolved once by run_scaling (gato.utils.precision)
-    tokenizer: str | None = None
-    num_threads: int = 0
-    progress: bool = True
+    presets: list[str] = option(help="model presets, e.g. tiny small (or gato-79m gato-364m gato-1.18b)")
+    tokens: int = option(help="training tokens per preset (steps = tokens / (batch x seq_len))")
+    data: list[str] = option(help="dataset dirs for the training sampler (as gato train --data)")
+    out: str = option(help="output dir: one run dir per preset, scaling.json, scaling.png")
+    batch_size: int | None = option(None, "global batch in sequences (default: each preset's)")
+    seq_len: int | None = option(None, "sequence length, shared by all presets (default: the presets')")
+    eval_points: int = option(4, "checkpoints evaluated per preset (evenly spaced)")
+    eval_tasks: list[str] = option(
+        help="agent task ids / globs to score (default: every agent task in --data)", factory=list, nargs="*"
+    )
+    eval_episodes: int = option(5, "rollouts per task per checkpoint")
+    eval_batch: int = option(16, "environments stepped at once")
+    seed: int = option(
+        0,
+        f"training seed; evaluation episode i uses env seed {EVAL_SEED_BASE} + SEED + i (apart from the "
+        "collection seeds)",
+    )
+    device: str = option(
+        "auto", "torch device: auto (CUDA when available), cpu or cuda", choices=("auto", "cpu", "cuda")
+    )
+    precision: str = option(
+        "auto",
+        "auto (default): bf16 where the device runs it natively (CUDA, a CPU with AMX or AVX512-BF16), else fp32",
+        choices=PRECISIONS,
+    )
+    tokenizer: str | None = option(None, "SentencePiece model for text data (default: trained by the sampler)")
+    num_threads: int = option(0, "torch CPU threads per process (0: PyTorch's default)")
+    progress: bool = option(True, "tqdm progress bars", negatable=True)
 
 
 def plan(cfg: ScalingConfig) -> dict[str, dict]:

@@ -11,9 +11,7 @@ Type rules: ``bool`` is ``--x`` (a switch, default False) or, with ``negatable=T
 ``T`` and defaults to None. A field without a default is a required flag; metadata ``cli=False`` keeps a field
 (run-time state) off the command line.
 
-Dataclasses whose module cannot carry the metadata take it from a ``meta`` mapping beside the call
-(``{field: help}`` or ``{field: {"help": ..., "choices": ...}}``); either way, a flag without help is refused
-when the parser is built, so ``--help`` documents every setting.
+A flag without help is refused when the parser is built, so ``--help`` documents every setting.
 """
 
 from __future__ import annotations
@@ -26,9 +24,6 @@ from collections.abc import Mapping
 from dataclasses import MISSING
 
 from gato.utils.checks import flag_name
-
-Meta = Mapping[str, "str | Mapping[str, object]"]
-"""Per-field metadata given beside a dataclass: ``{field: help}`` or ``{field: {"help": ..., **keywords}}``."""
 
 _OWN_KEYS = ("help", "negatable", "cli")
 """Metadata keys read here; every other key is passed to ``parser.add_argument`` as is."""
@@ -61,21 +56,12 @@ def _default(f: dataclasses.Field):
     return MISSING
 
 
-def cli_fields(cls, meta: Meta | None = None, *, need_help: bool = True) -> list[tuple[dataclasses.Field, dict]]:
-    """``(field, metadata)`` of every field of ``cls`` that is a flag, ``meta`` merged over the field's own.
-
-    Raises ``TypeError`` for a ``meta`` entry that names no field, so a renamed field cannot leave a stale
-    help text behind, and (``need_help``) for a flag without help.
-    """
-    meta = dict(meta or {})
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(meta) - names)
-    if unknown:
-        raise TypeError(f"{cls.__name__} has no field {', '.join(unknown)}")
+def cli_fields(cls, *, need_help: bool = True) -> list[tuple[dataclasses.Field, Mapping]]:
+    """``(field, metadata)`` of every field of ``cls`` that is a flag; raises ``TypeError`` (``need_help``) for
+    a flag without help."""
     out = []
     for f in dataclasses.fields(cls):
-        extra = meta.get(f.name, {})
-        m = {**f.metadata, **({"help": extra} if isinstance(extra, str) else extra)}
+        m = f.metadata
         if m.get("cli", True) is False:
             continue
         if need_help and not m.get("help"):
@@ -92,16 +78,14 @@ def flag_help(f: dataclasses.Field, m: Mapping) -> str:
     return f"{text} (default: {default})" if shown else text
 
 
-def add_config_arguments(
-    parser: argparse.ArgumentParser, cls, meta: Meta | None = None, *, required: bool = True
-) -> None:
+def add_config_arguments(parser: argparse.ArgumentParser, cls, *, required: bool = True) -> None:
     """Add one ``--flag`` per field of the dataclass ``cls``.
 
     ``required=False`` leaves fields without a default optional (value None), for a command whose other
     actions (subcommands) do not need them; :func:`missing_flags` then names the ones a run lacks.
     """
     hints = typing.get_type_hints(cls)
-    for f, m in cli_fields(cls, meta):
+    for f, m in cli_fields(cls):
         kw = {k: v for k, v in m.items() if k not in _OWN_KEYS}
         default = _default(f)
         help_text = flag_help(f, m).replace("%", "%%")  # argparse formats help with %
@@ -123,20 +107,20 @@ def add_config_arguments(
         parser.add_argument(flag_name(f.name), default=default, help=help_text, **kw)
 
 
-def missing_flags(args: argparse.Namespace, cls, meta: Meta | None = None) -> list[str]:
+def missing_flags(args: argparse.Namespace, cls) -> list[str]:
     """Flags of the fields without a default that ``args`` lacks (after ``required=False``)."""
     return [
         flag_name(f.name)
-        for f, _ in cli_fields(cls, meta, need_help=False)
+        for f, _ in cli_fields(cls, need_help=False)
         if _default(f) is MISSING and getattr(args, f.name) is None
     ]
 
 
-def config_from_args(args: argparse.Namespace, cls, meta: Meta | None = None, **values):
+def config_from_args(args: argparse.Namespace, cls, **values):
     """The ``cls`` instance of parsed ``args`` (argparse's lists become tuples where the field is a tuple);
     ``values`` set fields that are not flags."""
     hints = typing.get_type_hints(cls)
-    for f, _ in cli_fields(cls, meta, need_help=False):
+    for f, _ in cli_fields(cls, need_help=False):
         value = getattr(args, f.name)
         container = _element_and_container(hints[f.name])[1]
         values[f.name] = container(value) if container is not None and value is not None else value
