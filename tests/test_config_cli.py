@@ -18,11 +18,13 @@ from gato.utils.config_cli import add_config_arguments, cli_fields, config_from_
 
 
 def _cases():
+    from gato.commands import caption, chat, collect, eval_merge, experts, import_data, tasks, viz
     from gato.demo.pipeline import DemoConfig
     from gato.evaluate.config import SuiteConfig
     from gato.finetune.runner import FinetuneConfig
     from gato.finetune.scaling import ScalingConfig
     from gato.train.config import TrainConfig
+    from gato.vl.build import VLDataConfig
 
     # (command, dataclass, flags of the command that are no field of it)
     return [
@@ -31,6 +33,15 @@ def _cases():
         ("demo", DemoConfig, set()),
         ("finetune", FinetuneConfig, {"tasks_module"}),
         ("scaling", ScalingConfig, set()),
+        ("collect", collect.CollectConfig, {"tasks_module"}),
+        ("tasks", tasks.TasksConfig, {"tasks_module"}),
+        ("caption", caption.CaptionConfig, set()),
+        ("chat", chat.ChatConfig, set()),
+        ("eval-merge", eval_merge.EvalMergeConfig, set()),
+        ("import", import_data.ImportConfig, set()),
+        ("vl-data", VLDataConfig, set()),
+        *((f"viz {a}", cls, set()) for a, (cls, _) in viz.ACTIONS.items()),
+        *((f"experts {a}", cls, set()) for a, (cls, _) in experts.ACTIONS.items()),
     ]
 
 
@@ -39,12 +50,18 @@ IDS = [c[0] for c in CASES]
 
 
 def _subparser(command: str) -> argparse.ArgumentParser:
-    sub = next(a for a in build_parser()._actions if a.dest == "command")
-    return sub.choices[command]
+    """The parser of ``command``, or of a sub-action (``"viz attention"``)."""
+    parser = build_parser()
+    for word in command.split():
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        parser = sub.choices[word]
+    return parser
 
 
 def _options(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
-    return {a.dest: a for a in parser._actions if a.option_strings and not isinstance(a, argparse._HelpAction)}
+    """Flags and positionals of ``parser`` by dest (not ``--help`` nor a choice of sub-actions)."""
+    skip = (argparse._HelpAction, argparse._SubParsersAction)
+    return {a.dest: a for a in parser._actions if not isinstance(a, skip)}
 
 
 def _default(f: dataclasses.Field):
@@ -60,8 +77,9 @@ def test_flags_are_the_fields_with_their_help_and_default(command, cls, others):
     assert set(options) - others == set(flagged)
     for name, (f, m) in flagged.items():
         action = options[name]
-        assert action.option_strings[0] == flag_name(name)
-        assert action.help == flag_help(f, m).replace("%", "%%") and action.help.startswith(str(m["help"]))
+        assert action.option_strings == [] if m.get("positional") else action.option_strings[0] == flag_name(name)
+        assert action.help == flag_help(f, m).replace("%", "%%")
+        assert action.help.startswith(str(m["help"]).replace("%", "%%"))
         assert action.default == _default(f), name
 
 
@@ -92,7 +110,7 @@ def _sample(f: dataclasses.Field, tp, m) -> object:
         tp = next(a for a in typing.get_args(tp) if a is not type(None))
     origin = typing.get_origin(tp)
     if origin in (list, tuple):
-        return origin([f"{f.name}-a", f"{f.name}-b"])
+        return origin([3, 5] if typing.get_args(tp)[0] is int else [f"{f.name}-a", f"{f.name}-b"])
     if tp is bool:
         return not default
     if "choices" in m:
@@ -100,9 +118,13 @@ def _sample(f: dataclasses.Field, tp, m) -> object:
     return {int: 7 if default != 7 else 8, float: 0.25 if default != 0.25 else 0.5, str: f"{f.name}-v"}[tp]
 
 
-def _argv(values: dict) -> list[str]:
-    argv = []
+def _argv(values: dict, cls) -> list[str]:
+    """Command-line words of ``values`` of ``cls``'s fields: positionals first, then the flags."""
+    positional = {f.name for f, m in cli_fields(cls) if m.get("positional")}
+    argv = [str(w) for name in positional & set(values) for w in _words(values[name])]
     for name, value in values.items():
+        if name in positional:
+            continue
         if isinstance(value, bool):
             argv += [flag_name(name)] if value else ["--no-" + name.replace("_", "-")]
         elif isinstance(value, list | tuple):
@@ -112,15 +134,19 @@ def _argv(values: dict) -> list[str]:
     return argv
 
 
+def _words(value) -> list:
+    return list(value) if isinstance(value, list | tuple) else [value]
+
+
 @pytest.mark.parametrize("command, cls, others", CASES, ids=IDS)
 def test_argv_to_config_round_trips(command, cls, others):
     hints = typing.get_type_hints(cls)
     values = {f.name: _sample(f, hints[f.name], m) for f, m in cli_fields(cls)}
     parser = build_parser()
-    assert config_from_args(parser.parse_args([command, *_argv(values)]), cls) == cls(**values)
+    assert config_from_args(parser.parse_args([*command.split(), *_argv(values, cls)]), cls) == cls(**values)
     # only the required flags given: every other field keeps the dataclass default
     required = {f.name: values[f.name] for f, _ in cli_fields(cls) if f.default is f.default_factory is MISSING}
-    assert config_from_args(parser.parse_args([command, *_argv(required)]), cls) == cls(**required)
+    assert config_from_args(parser.parse_args([*command.split(), *_argv(required, cls)]), cls) == cls(**required)
 
 
 BAD = [
@@ -280,3 +306,28 @@ def test_a_flag_without_help_is_refused():
 
     with pytest.raises(TypeError, match="must be negatable"):
         add_config_arguments(argparse.ArgumentParser(), OnSwitch)
+
+
+@dataclass
+class _Operands:
+    source: str = option(help="where from", positional=True, choices=["a", "b"])
+    paths: tuple[str, ...] = option(help="inputs", positional=True, metavar="PATH")
+    rest: list[str] = option(factory=lambda: ["all"], help="the rest (default: all)", positional=True, nargs="*")
+    out: str = option("o", "output")
+
+
+def test_positional_fields():
+    p = argparse.ArgumentParser()
+    add_config_arguments(p, _Operands)
+    assert config_from_args(p.parse_args("b x y --out z".split()), _Operands) == _Operands("b", ("x", "y"), out="z")
+    assert [a.option_strings for a in p._actions[1:]] == [[], [], [], ["--out"]]
+    assert "PATH [PATH ...]" in p.format_usage() and "inputs" in p.format_help()
+    with pytest.raises(SystemExit):
+        p.parse_args(["c", "x"])  # not a choice
+
+    @dataclass
+    class Switch:
+        on: bool = option(False, "a switch", positional=True)
+
+    with pytest.raises(TypeError, match="cannot be positional"):
+        add_config_arguments(argparse.ArgumentParser(), Switch)

@@ -10,54 +10,68 @@ image: ``PATH<TAB>caption``.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
+
+from gato.utils.config_cli import add_config_arguments, config_from_args, option
 
 NAME = "caption"
 HELP = "caption images (or answer --question about them) with a checkpoint"
 
 
+@dataclass(frozen=True)
+class CaptionConfig:
+    """Options of ``gato caption``."""
+
+    images: tuple[str, ...] = option(help="image files (any format Pillow reads)", positional=True, metavar="IMAGE")
+    checkpoint: str = option(help="checkpoint directory (model.safetensors) or a training run directory")
+    temperature: float = option(0.9, "sampling temperature, 0 = greedy (default: 0.9, as the paper)")
+    question: str | None = option(None, "answer this question about each image (VQA) instead of captioning")
+    max_tokens: int = option(48, "most tokens per caption (default 48)")
+    image_size: int = option(64, "longer image side after fitting, a multiple of 16 (default 64)")
+    seed: int | None = option(None, "seed the sampling of image k with SEED + k (default: unseeded)")
+    tokenizer: str | None = option(None, "SentencePiece model (default: the checkpoint's tokenizer.model)")
+    device: str = option("cpu", "torch device of the model")
+
+    def validate(self) -> None:
+        from gato.utils.checks import require
+
+        require(
+            [
+                ("--temperature", self.temperature, self.temperature >= 0, ">= 0 (0: greedy)"),
+                ("--max-tokens", self.max_tokens, self.max_tokens >= 1, ">= 1"),
+                (
+                    "--image-size",
+                    self.image_size,
+                    self.image_size >= 16 and self.image_size % 16 == 0,
+                    "a positive multiple of 16 (the patch size)",
+                ),
+            ]
+        )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    a = parser.add_argument
-    a("images", nargs="+", metavar="IMAGE", help="image files (any format Pillow reads)")
-    a("--checkpoint", required=True, help="checkpoint directory (model.safetensors) or a training run directory")
-    a("--temperature", type=float, default=0.9, help="sampling temperature (0 = greedy; default 0.9 as the paper)")
-    a("--question", default=None, help="answer this question about each image (VQA) instead of captioning")
-    a("--max-tokens", type=int, default=48, help="most tokens per caption (default 48)")
-    a("--image-size", type=int, default=64, help="longer image side after fitting, a multiple of 16 (default 64)")
-    a("--seed", type=int, default=None, help="seed the sampling of image k with SEED + k (default: unseeded)")
-    a("--tokenizer", default=None, help="SentencePiece model (default: the checkpoint's tokenizer.model)")
-    a("--device", default="cpu", help="torch device of the model")
+    add_config_arguments(parser, CaptionConfig)
 
 
 def run(args: argparse.Namespace) -> int:
     from PIL import Image
 
-    from gato.utils.checks import require
     from gato.vl.coco import fit_image
     from gato.vl.generate import generate_text, load_generator
     from gato.vl.sequences import caption_prompt
 
-    require(
-        [
-            ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
-            ("--max-tokens", args.max_tokens, args.max_tokens >= 1, ">= 1"),
-            (
-                "--image-size",
-                args.image_size,
-                args.image_size >= 16 and args.image_size % 16 == 0,
-                "a positive multiple of 16 (the patch size)",
-            ),
-        ]
-    )
+    cfg = config_from_args(args, CaptionConfig)
+    cfg.validate()
     images = []
-    for path in args.images:
+    for path in cfg.images:
         try:
             with Image.open(path) as pil:
-                images.append(fit_image(pil, args.image_size, upscale=True)[0])
+                images.append(fit_image(pil, cfg.image_size, upscale=True)[0])
         except (OSError, ValueError) as e:
             raise ValueError(f"{path}: cannot read image: {e}") from None
-    gen = load_generator(args.checkpoint, tokenizer=args.tokenizer, device=args.device)
-    prompts = [caption_prompt(gen.tokenizer, img, args.question) for img in images]
-    texts = generate_text(gen, prompts, max_new_tokens=args.max_tokens, temperature=args.temperature, seed=args.seed)
-    for path, text in zip(args.images, texts):
+    gen = load_generator(cfg.checkpoint, tokenizer=cfg.tokenizer, device=cfg.device)
+    prompts = [caption_prompt(gen.tokenizer, img, cfg.question) for img in images]
+    texts = generate_text(gen, prompts, max_new_tokens=cfg.max_tokens, temperature=cfg.temperature, seed=cfg.seed)
+    for path, text in zip(cfg.images, texts):
         print(f"{path}\t{text}", flush=True)
     return 0

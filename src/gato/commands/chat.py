@@ -9,21 +9,45 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
+
+from gato.utils.config_cli import add_config_arguments, config_from_args, option
 
 NAME = "chat"
 HELP = "chat with a checkpoint: lines from stdin, replies sampled in the text token range (EOF or /quit ends)"
 
 
+@dataclass(frozen=True)
+class ChatConfig:
+    """Options of ``gato chat``; ``--max-tokens`` is checked against the context once the checkpoint is loaded."""
+
+    checkpoint: str = option(help="checkpoint directory (model.safetensors) or a training run directory")
+    temperature: float = option(0.9, "sampling temperature, 0 = greedy")
+    max_tokens: int = option(64, "most tokens per reply (default 64)")
+    prompt_file: str | None = option(None, "text file replacing the default dialogue preamble")
+    seed: int | None = option(None, "seed the sampling of reply k with SEED + k (default: unseeded)")
+    tokenizer: str | None = option(None, "SentencePiece model (default: the checkpoint's tokenizer.model)")
+    max_context: int | None = option(None, "context window in tokens (default: the training seq_len)")
+    device: str = option("cpu", "torch device of the model")
+
+    def validate(self) -> None:
+        from gato.utils.checks import require
+
+        require(
+            [
+                ("--temperature", self.temperature, self.temperature >= 0, ">= 0 (0: greedy)"),
+                (
+                    "--max-context",
+                    self.max_context,
+                    self.max_context is None or self.max_context >= 2,
+                    ">= 2 tokens (omit it for the training seq_len)",
+                ),
+            ]
+        )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    a = parser.add_argument
-    a("--checkpoint", required=True, help="checkpoint directory (model.safetensors) or a training run directory")
-    a("--temperature", type=float, default=0.9, help="sampling temperature (0 = greedy; default 0.9)")
-    a("--max-tokens", type=int, default=64, help="most tokens per reply (default 64)")
-    a("--prompt-file", default=None, help="text file replacing the default dialogue preamble")
-    a("--seed", type=int, default=None, help="seed the sampling of reply k with SEED + k (default: unseeded)")
-    a("--tokenizer", default=None, help="SentencePiece model (default: the checkpoint's tokenizer.model)")
-    a("--max-context", type=int, default=None, help="context window in tokens (default: the training seq_len)")
-    a("--device", default="cpu", help="torch device of the model")
+    add_config_arguments(parser, ChatConfig)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,30 +56,21 @@ def run(args: argparse.Namespace) -> int:
     from gato.utils.checks import require
     from gato.vl.generate import AGENT, DEFAULT_PREAMBLE, Dialogue, load_generator
 
-    require(
-        [
-            ("--temperature", args.temperature, args.temperature >= 0, ">= 0 (0: greedy)"),
-            (
-                "--max-context",
-                args.max_context,
-                args.max_context is None or args.max_context >= 2,
-                ">= 2 tokens (omit it for the training seq_len)",
-            ),
-        ]
-    )
-    preamble = Path(args.prompt_file).read_text() if args.prompt_file else DEFAULT_PREAMBLE
-    gen = load_generator(args.checkpoint, tokenizer=args.tokenizer, device=args.device, max_context=args.max_context)
+    cfg = config_from_args(args, ChatConfig)
+    cfg.validate()
+    preamble = Path(cfg.prompt_file).read_text() if cfg.prompt_file else DEFAULT_PREAMBLE
+    gen = load_generator(cfg.checkpoint, tokenizer=cfg.tokenizer, device=cfg.device, max_context=cfg.max_context)
     require(
         [
             (
                 "--max-tokens",
-                args.max_tokens,
-                1 <= args.max_tokens < gen.max_context,
+                cfg.max_tokens,
+                1 <= cfg.max_tokens < gen.max_context,
                 f"in [1, {gen.max_context}), the context",
             )
         ]
     )
-    dialogue = Dialogue(gen, preamble, max_tokens=args.max_tokens, temperature=args.temperature, seed=args.seed)
+    dialogue = Dialogue(gen, preamble, max_tokens=cfg.max_tokens, temperature=cfg.temperature, seed=cfg.seed)
     interactive = sys.stdin.isatty()
     if interactive:
         print(f"gato chat ({gen.checkpoint}); empty line skips, /quit or Ctrl-D ends", flush=True)

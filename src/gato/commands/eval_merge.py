@@ -8,46 +8,54 @@ bootstrap interval recomputed over the union).
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
+
+from gato.utils.config_cli import add_config_arguments, config_from_args, option
 
 NAME = "eval-merge"
 HELP = "merge gato eval reports of one checkpoint (e.g. one run per domain) into one report and figure 5"
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dirs", nargs="+", help="directories written by gato eval --out")
-    parser.add_argument("--out", required=True, help="output directory for the merged eval_info.json")
-    parser.add_argument(
-        "--markdown",
-        action="store_true",
-        help="also print, as Markdown, the per-domain table "
-        "beside the published Gato and JAT scores and the per-task table",
+@dataclass(frozen=True)
+class EvalMergeConfig:
+    """Options of ``gato eval-merge``."""
+
+    dirs: tuple[str, ...] = option(help="directories written by gato eval --out", positional=True)
+    out: str = option(help="output directory for the merged eval_info.json")
+    markdown: bool = option(
+        False,
+        "also print, as Markdown, the per-domain table beside the published Gato and JAT scores and the per-task table",
     )
-    parser.add_argument(
-        "--coverage",
-        action="store_true",
-        help="count, per domain, the registered tasks with an expert that the reports score "
+    coverage: bool = option(
+        False,
+        "count, per domain, the registered tasks with an expert that the reports score "
         "(imports every domain's environments): eval_info.json gets `coverage` (registered, "
         "scored, missing task ids) and the table's tasks column reads "
         "'scored of registered'",
     )
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_config_arguments(parser, EvalMergeConfig)
+
+
 def run(args: argparse.Namespace) -> int:
     from gato.commands.eval import print_summary
     from gato.evaluate.report import domain_table_markdown, merge_reports, task_table_markdown
 
+    cfg = config_from_args(args, EvalMergeConfig)
     try:
-        registered = registered_with_experts() if args.coverage else None
-        info = merge_reports(args.dirs, args.out, registered=registered)
+        registered = registered_with_experts() if cfg.coverage else None
+        info = merge_reports(list(cfg.dirs), cfg.out, registered=registered)
     except (FileNotFoundError, ValueError, ImportError) as e:
         raise SystemExit(f"gato eval-merge: {e}") from None
     print_summary(info)
-    if args.markdown:
+    if cfg.markdown:
         print("\n" + domain_table_markdown(info) + "\n\n" + task_table_markdown(info) + "\n")
     if registered is not None:
         c = info["coverage"]["all"]
         print(f"coverage: {c['scored']} of {c['registered']} registered tasks with an expert are scored")
-    print(f"wrote {args.out}/eval_info.json")
+    print(f"wrote {cfg.out}/eval_info.json")
     return 0
 
 

@@ -5,34 +5,82 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
+
+from gato.utils.config_cli import add_config_arguments, config_from_args, option
 
 NAME = "experts"
 HELP = "train (resumable, on a wall-clock budget), list or evaluate RL experts for atari/mujoco/dmc tasks"
 
 
+@dataclass(frozen=True)
+class ExpertTrainConfig:
+    """Options of ``gato experts train``."""
+
+    task: str = option(
+        help="task id, e.g. atari/Breakout or mujoco/Hopper-v5 (see `gato experts list --all`)", positional=True
+    )
+    budget_minutes: float | None = option(
+        None, "total training wall time, counting earlier runs in --out (default: the task's recipe)"
+    )
+    out: str = option("runs/experts", "run folder; holds the resumable checkpoint")
+    no_keep: bool = option(False, "do not copy the result into gato/assets/experts")
+    seed: int = option(0, "seed of the training envs and of the learner")
+    eval_episodes: int = option(20, "episodes for the card's expert and random returns")
+    threads: int | None = option(None, "torch threads (default: torch's choice)")
+
+    def validate(self) -> None:
+        from gato.utils.checks import require
+
+        require(
+            [
+                (
+                    "--threads",
+                    self.threads,
+                    self.threads is None or self.threads >= 1,
+                    ">= 1 (omit it for torch's choice)",
+                ),
+                ("--eval-episodes", self.eval_episodes, self.eval_episodes >= 1, ">= 1"),
+                (
+                    "--budget-minutes",
+                    self.budget_minutes,
+                    self.budget_minutes is None or self.budget_minutes > 0,
+                    "> 0",
+                ),
+            ]
+        )
+
+
+@dataclass(frozen=True)
+class ExpertListConfig:
+    """Options of ``gato experts list``."""
+
+    all: bool = option(False, "also list trainable tasks without a kept expert")
+    json: bool = option(False, "print one JSON list instead of a table")
+    markdown: bool = option(False, "a Markdown table (the README's is this output)")
+
+
+@dataclass(frozen=True)
+class ExpertEvalConfig:
+    """Options of ``gato experts eval``."""
+
+    task: str = option(help="task id of a kept expert (see `gato experts list`)", positional=True)
+    episodes: int = option(20, "episodes of the expert and of the random policy")
+    seed: int = option(10_000, "episode i of the expert and of random is reset with seed+i")
+
+
+ACTIONS = {
+    "train": (ExpertTrainConfig, "train or resume TASK's expert; writes policy.safetensors + card.json"),
+    "list": (ExpertListConfig, "kept experts with their measured returns and training cost"),
+    "eval": (ExpertEvalConfig, "re-measure a kept expert against random"),
+}
+"""Sub-action -> (its options, its help)."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="experts_command", metavar="ACTION", required=True)
-    t = sub.add_parser("train", help="train or resume TASK's expert; writes policy.safetensors + card.json")
-    t.add_argument("task", help="task id, e.g. atari/Breakout or mujoco/Hopper-v5 (see `gato experts list --all`)")
-    t.add_argument(
-        "--budget-minutes",
-        type=float,
-        default=None,
-        help="total training wall time, counting earlier runs in --out (default: the task's recipe)",
-    )
-    t.add_argument("--out", default="runs/experts", help="run folder; holds the resumable checkpoint")
-    t.add_argument("--no-keep", action="store_true", help="do not copy the result into gato/assets/experts")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--eval-episodes", type=int, default=20, help="episodes for the card's expert and random returns")
-    t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
-    ls = sub.add_parser("list", help="kept experts with their measured returns and training cost")
-    ls.add_argument("--all", action="store_true", help="also list trainable tasks without a kept expert")
-    ls.add_argument("--json", action="store_true")
-    ls.add_argument("--markdown", action="store_true", help="a Markdown table (the README's is this output)")
-    e = sub.add_parser("eval", help="re-measure a kept expert against random")
-    e.add_argument("task")
-    e.add_argument("--episodes", type=int, default=20)
-    e.add_argument("--seed", type=int, default=10_000)
+    for action, (cls, help_text) in ACTIONS.items():
+        add_config_arguments(sub.add_parser(action, help=help_text), cls)
 
 
 def _rows(include_missing: bool) -> list[dict]:
@@ -76,12 +124,13 @@ def _rows(include_missing: bool) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args, ACTIONS[args.experts_command][0])
     if args.experts_command == "list":
-        rows = _rows(args.all)
-        if args.json:
+        rows = _rows(cfg.all)
+        if cfg.json:
             print(json.dumps(rows, indent=1))
             return 0
-        if args.markdown:
+        if cfg.markdown:
             print(
                 "| task | algorithm | env steps | training (min, threads) | expert return | random return | episodes |"
             )
@@ -109,41 +158,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"{sum(r['kept'] for r in rows)} kept experts", file=sys.stderr)
         return 0
     if args.experts_command == "train":
-        from gato.utils.checks import require
-
-        require(
-            [
-                (
-                    "--threads",
-                    args.threads,
-                    args.threads is None or args.threads >= 1,
-                    ">= 1 (omit it for torch's choice)",
-                ),
-                ("--eval-episodes", args.eval_episodes, args.eval_episodes >= 1, ">= 1"),
-                (
-                    "--budget-minutes",
-                    args.budget_minutes,
-                    args.budget_minutes is None or args.budget_minutes > 0,
-                    "> 0",
-                ),
-            ]
-        )
-        if args.threads is not None:
+        cfg.validate()
+        if cfg.threads is not None:
             import torch
 
-            torch.set_num_threads(args.threads)
+            torch.set_num_threads(cfg.threads)
         from gato.experts.train import train_expert
 
         card = train_expert(
-            args.task,
-            args.budget_minutes,
-            out=args.out,
-            keep=not args.no_keep,
-            seed=args.seed,
-            eval_episodes=args.eval_episodes,
+            cfg.task,
+            cfg.budget_minutes,
+            out=cfg.out,
+            keep=not cfg.no_keep,
+            seed=cfg.seed,
+            eval_episodes=cfg.eval_episodes,
         )
         print(
-            f"{args.task}: {card['env_steps']} env steps in {card['train_wall_s'] / 60:.1f} min; return "
+            f"{cfg.task}: {card['env_steps']} env steps in {card['train_wall_s'] / 60:.1f} min; return "
             f"{card['expert_return_mean']:.1f} ± {card['expert_return_std']:.1f} "
             f"(random {card['random_return_mean']:.1f} ± {card['random_return_std']:.1f}) "
             f"over {card['eval_episodes']} episodes"
@@ -152,10 +183,10 @@ def run(args: argparse.Namespace) -> int:
     from gato.experts.evaluate import evaluate_returns
     from gato.experts.policy import KEPT_DIR
 
-    if not (KEPT_DIR / args.task / "card.json").is_file():
+    if not (KEPT_DIR / cfg.task / "card.json").is_file():
         print(
-            f"error: no kept expert for {args.task!r}; train one with `gato experts train {args.task}`", file=sys.stderr
+            f"error: no kept expert for {cfg.task!r}; train one with `gato experts train {cfg.task}`", file=sys.stderr
         )
         return 1
-    print(json.dumps(evaluate_returns(args.task, KEPT_DIR / args.task, args.episodes, args.seed)))
+    print(json.dumps(evaluate_returns(cfg.task, KEPT_DIR / cfg.task, cfg.episodes, cfg.seed)))
     return 0

@@ -5,22 +5,33 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
+
+from gato.utils.config_cli import add_config_arguments, config_from_args, option
 
 NAME = "tasks"
 HELP = "list registered tasks: id, domain, expert availability, max steps, notes"
 
 
+@dataclass
+class TasksConfig:
+    """Options of ``gato tasks`` (``--tasks-module`` is :class:`gato.commands._options.TaskModules`)."""
+
+    patterns: list[str] = option(
+        factory=lambda: ["all"], help="'all' (default), 'DOMAIN/*' or task ids", positional=True, nargs="*"
+    )
+    json: bool = option(False, "print one JSON list instead of a table")
+    tokens: bool = option(
+        False,
+        "also build each env and report Gato tokens per timestep (text excluded) and how many "
+        "whole timesteps fit in a 1024-token context",
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gato.commands._options import TaskModules
 
-    parser.add_argument("patterns", nargs="*", default=["all"], help="'all' (default), 'DOMAIN/*' or task ids")
-    parser.add_argument("--json", action="store_true", help="print one JSON list instead of a table")
-    parser.add_argument(
-        "--tokens",
-        action="store_true",
-        help="also build each env and report Gato tokens per timestep (text excluded) and how many "
-        "whole timesteps fit in a 1024-token context",
-    )
+    add_config_arguments(parser, TasksConfig)
     TaskModules.add_arguments(parser)
 
 
@@ -28,9 +39,10 @@ def run(args: argparse.Namespace) -> int:
     from gato.commands._options import TaskModules
     from gato.data import registry
 
+    cfg = config_from_args(args, TasksConfig)
     TaskModules.load(args)
     rows, failed = [], []
-    patterns = list(args.patterns)
+    patterns = list(cfg.patterns)
     if patterns == ["all"]:  # per domain, so one broken domain does not hide the others (it is still reported)
         patterns = [f"{d}/*" for d in sorted(registry.DOMAINS)] + (["*"] if registry.providers() else [])
     ids: dict[str, None] = {}
@@ -56,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
                 "tags": list(t.tags),
             }
         )
-        if args.tokens:
+        if cfg.tokens:
             from gato.tokenizers.spec import TimestepSpec
 
             env = t.make_env()
@@ -64,14 +76,14 @@ def run(args: argparse.Namespace) -> int:
             env.close()
             rows[-1]["tokens_per_timestep"] = spec.tokens_per_timestep
             rows[-1]["timesteps_in_1024"] = 1024 // spec.tokens_per_timestep
-    if args.json:
+    if cfg.json:
         print(json.dumps(rows, indent=1))
     else:
-        tok_head = f" {'tok/step':>8s} {'in 1024':>7s}" if args.tokens else ""
+        tok_head = f" {'tok/step':>8s} {'in 1024':>7s}" if cfg.tokens else ""
         print(f"{'id':48s} {'domain':10s} {'expert':6s} {'max steps':>9s}{tok_head}  notes")
         for r in rows:
             expert = "yes" if r["expert"] else "no"
-            tok = f" {r['tokens_per_timestep']:8d} {r['timesteps_in_1024']:7d}" if args.tokens else ""
+            tok = f" {r['tokens_per_timestep']:8d} {r['timesteps_in_1024']:7d}" if cfg.tokens else ""
             print(f"{r['id']:48s} {r['domain']:10s} {expert:6s} {r['max_episode_steps']:9d}{tok}  {r['notes']}")
         print(f"{len(rows)} tasks, {sum(r['expert'] for r in rows)} with an expert", file=sys.stderr)
     for msg in failed:

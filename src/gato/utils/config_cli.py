@@ -9,7 +9,8 @@ the dataclass means a setting is declared once: the flag, ``--help``, the defaul
 Type rules: ``bool`` is ``--x`` (a switch, default False) or, with ``negatable=True``, ``--x/--no-x``;
 ``tuple[T, ...]`` and ``list[T]`` take ``nargs="+"`` unless the metadata says otherwise; ``T | None`` parses a
 ``T`` and defaults to None. A field without a default is a required flag; metadata ``cli=False`` keeps a field
-(run-time state) off the command line.
+(run-time state) off the command line, and ``positional=True`` makes it a positional argument named after the
+field (``gato collect TASK...``), so a command's operands live in the same dataclass as its flags.
 
 A flag without help is refused when the parser is built, so ``--help`` documents every setting.
 """
@@ -25,13 +26,14 @@ from dataclasses import MISSING
 
 from gato.utils.checks import flag_name
 
-_OWN_KEYS = ("help", "negatable", "cli")
+_OWN_KEYS = ("help", "negatable", "cli", "positional")
 """Metadata keys read here; every other key is passed to ``parser.add_argument`` as is."""
 
 
 def option(default=MISSING, help: str = "", *, factory=MISSING, **cli) -> typing.Any:
     """A dataclass field that documents its own flag: ``help`` plus argparse keywords (``nargs``, ``metavar``,
-    ``choices``, ``required``) or ``negatable=True``. ``factory`` is ``default_factory`` (a list default)."""
+    ``choices``, ``required``), ``negatable=True`` or ``positional=True``. ``factory`` is ``default_factory``
+    (a list default)."""
     return dataclasses.field(default=default, default_factory=factory, metadata={"help": help, **cli})
 
 
@@ -90,6 +92,16 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls, *, required: bool
         default = _default(f)
         help_text = flag_help(f, m).replace("%", "%%")  # argparse formats help with %
         tp, container = _element_and_container(hints[f.name])
+        if m.get("positional"):
+            if tp is bool:
+                raise TypeError(f"{cls.__name__}.{f.name}: a switch cannot be positional")
+            kw["type"] = tp
+            if container is not None:
+                kw.setdefault("nargs", "+")
+            if default is not MISSING:  # argparse uses it only where nargs allows no value ("*", "?")
+                kw["default"] = default
+            parser.add_argument(f.name, help=help_text, **kw)
+            continue
         if tp is bool and container is None:
             if m.get("negatable"):
                 kw["action"] = argparse.BooleanOptionalAction
