@@ -120,8 +120,8 @@ def _sample(f: dataclasses.Field, tp, m) -> object:
 
 def _argv(values: dict, cls) -> list[str]:
     """Command-line words of ``values`` of ``cls``'s fields: positionals first, then the flags."""
-    positional = {f.name for f, m in cli_fields(cls) if m.get("positional")}
-    argv = [str(w) for name in positional & set(values) for w in _words(values[name])]
+    positional = [f.name for f, m in cli_fields(cls) if m.get("positional")]  # in field order, as argparse reads them
+    argv = [str(w) for name in positional if name in values for w in _words(values[name])]
     for name, value in values.items():
         if name in positional:
             continue
