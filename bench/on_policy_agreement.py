@@ -310,8 +310,8 @@ def reference_returns(task, task_dir, card: dict, cap: int, *, seed: int, episod
     else the stored demonstrations' returns over their first ``cap`` steps and ``episodes`` random rollouts
     capped at ``cap`` (seeds ``seed + 10**6 + i``, as ``gato eval``'s references)."""
     from gato.data.store import load_episodes
+    from gato.envs.rollout import play_episode
     from gato.evaluate.runner import REFERENCE_SEED_OFFSET
-    from gato.evaluate.workers import rollout
 
     if cap >= task.max_episode_steps and card.get("random_return") is not None and card.get("expert_return"):
         return {"random_return": card["random_return"], "expert_return": card["expert_return"], "source": "card"}
@@ -321,7 +321,10 @@ def reference_returns(task, task_dir, card: dict, cap: int, *, seed: int, episod
     expert = float(np.mean([np.sum(e.rewards[:cap]) for e in demos])) if demos else None
     env = task.make_env()
     try:
-        rand = [rollout(task, env, seed + REFERENCE_SEED_OFFSET + i, "random", cap)[0] for i in range(episodes)]
+        rand = [
+            play_episode(task, env, seed + REFERENCE_SEED_OFFSET + i, "random", max_steps=cap).episode_return
+            for i in range(episodes)
+        ]
     finally:
         env.close()
     return {

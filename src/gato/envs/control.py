@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium.envs.box2d.lunar_lander import heuristic as lunar_lander_heuristic
 
 from gato.envs.base import Task
+from gato.envs.rollout import play_episode
 
 __all__ = [
     "AcrobotExpert",
@@ -73,7 +74,7 @@ class CartPoleExpert:
     constants from ``env.unwrapped`` in :meth:`reset`.
 
     Measured (50 episodes, ``python -m gato.envs.control``): 500.0 ± 0.0, every episode reaches the
-    500-step time limit; random policy 21.5.
+    500-step time limit; random policy 26.5.
     """
 
     def __init__(self) -> None:
@@ -108,7 +109,7 @@ class AcrobotExpert:
     so ``τ = sign(θ̇₂)`` injects energy as fast as the unit torque allows until the tip swings above the
     bar. Obs index 5 is θ̇₂.
 
-    Measured (50 episodes): -82.1 ± 17.1 (range -143 to -64; every episode reaches the goal height);
+    Measured (50 episodes): -85.0 ± 28.4 (range -210 to -64; every episode reaches the goal height);
     random policy -500.0 (never reaches it).
     """
 
@@ -125,7 +126,7 @@ class MountainCarExpert:
     Pushing in the direction of the velocity (right when at rest) always adds mechanical energy, so the car
     rocks back and forth with growing amplitude until it climbs the right hill.
 
-    Measured (50 episodes): -119.6 ± 3.6; random policy -200.0 (never reaches the goal).
+    Measured (50 episodes): -119.7 ± 3.4; random policy -200.0 (never reaches the goal).
     """
 
     def reset(self, env: gym.Env, obs: Any, info: dict) -> None:
@@ -141,7 +142,7 @@ class MountainCarContinuousExpert:
     Full thrust ``a = sign(velocity)`` (right when at rest), as in :class:`MountainCarExpert`. The
     reward's action penalty (0.1·a² per step) costs ≈0.1 per step on the way to the +100 goal bonus.
 
-    Measured (50 episodes): 89.4 ± 0.2; random policy -33.2.
+    Measured (50 episodes): 89.4 ± 0.1; random policy -33.3.
     """
 
     def reset(self, env: gym.Env, obs: Any, info: dict) -> None:
@@ -161,8 +162,8 @@ class PendulumExpert:
     top, with the reward's own weights Q = diag(1, 0.1), R = 0.001. Reads the constants from
     ``env.unwrapped`` and requires the [-1, 1] action box of the ``control/Pendulum-v1`` factory.
 
-    Measured (50 episodes): -148.9 ± 92.3 (range -347 to -0.003; the swing-up from the initial angle is
-    most of the cost); random policy -1207.7.
+    Measured (50 episodes): -144.5 ± 86.3 (range -348 to -0.002; the swing-up from the initial angle is
+    most of the cost); random policy -1200.7.
     """
 
     ENERGY_GAIN = 1.0
@@ -205,8 +206,8 @@ class LunarLanderExpert:
     Works for both the discrete (Discrete(4)) and the ``continuous=True`` (Box [-1, 1]², the native range)
     variants; the heuristic reads ``env.unwrapped.continuous`` to pick its output.
 
-    Measured (50 episodes): discrete 241.9 ± 76.2 (1 of 50 episodes crashed, -169; the rest ≥ 4),
-    continuous 281.0 ± 17.6 (all ≥ 241); random policy -163.2 and -188.7.
+    Measured (50 episodes): discrete 264.6 ± 41.3 (none crashed; all ≥ 84), continuous 284.5 ± 17.0
+    (all ≥ 248); random policy -204.7 and -193.3.
     """
 
     def __init__(self) -> None:
@@ -267,26 +268,16 @@ def control_tasks() -> list[Task]:
 
 
 def rollout(task: Task, seed: int, episodes: int, policy: str = "expert") -> tuple[np.ndarray, int]:
-    """Returns of ``episodes`` episodes of ``policy`` ("expert" or "random") on an env seeded with ``seed``,
-    and the total number of steps taken."""
+    """Returns of ``episodes`` episodes of ``policy`` ("expert" or "random") on seeds ``seed + i``
+    (:func:`gato.envs.rollout.play_episode`'s seeding rule), and the total number of steps taken."""
     if policy not in ("expert", "random"):
         raise ValueError(f"policy must be 'expert' or 'random', got {policy!r}")
     env = task.make_env(seed=seed)
-    returns, steps = [], 0
-    for _ in range(episodes):
-        obs, info = env.reset()
-        expert = task.make_expert() if policy == "expert" else None
-        if expert is not None:
-            expert.reset(env, obs, info)
-        total, done, t = 0.0, False, 0
-        while not done and t < task.max_episode_steps:
-            action = expert.act(obs) if expert is not None else env.action_space.sample()
-            obs, reward, terminated, truncated, info = env.step(action)
-            total, done, t = total + float(reward), terminated or truncated, t + 1
-        returns.append(total)
-        steps += t
-    env.close()
-    return np.asarray(returns), steps
+    try:
+        records = [play_episode(task, env, seed + i, policy) for i in range(episodes)]
+    finally:
+        env.close()
+    return np.asarray([r.episode_return for r in records]), sum(r.length for r in records)
 
 
 def _main() -> None:
