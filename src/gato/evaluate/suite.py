@@ -181,7 +181,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
 
     if not control_patterns:
         vl = vl_metrics()
-        config = {k: v for k, v in vars(cfg).items() if k != "extra"} | {"checkpoint_resolved": str(ckpt)}
+        config = vars(cfg) | {"checkpoint_resolved": str(ckpt)}
         config |= {"seed_rule": SEED_RULE, "precision_reason": why}
         return write_report(cfg.out, {}, config=config, seed=cfg.seed, vl=vl)
     task_ids = resolve_patterns(control_patterns)
@@ -258,7 +258,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         videos = [r.video for r in eps if r.video]
         if videos:
             tasks[tid]["videos"] = videos
-    config = {k: v for k, v in vars(cfg).items() if k != "extra"} | {
+    config = vars(cfg) | {
         "checkpoint_resolved": str(ckpt),
         "max_context_used": max_context,
         "model": model.config.to_dict(),

@@ -90,8 +90,8 @@ class GatoEmbedding(nn.Module):
         self.kind_emb = nn.Embedding(len(KIND_NAMES), d) if config.kind_embedding else None
         self.step_dir = self.step_grid = None
         if config.timestep_summary:
-            self.step_dir = nn.Embedding(config.max_obs_positions + 1, d)
-            self.step_grid = nn.Embedding((config.max_obs_positions + 1) * SUMMARY_VALUES, d)
+            self.step_dir = nn.Embedding(n_pos, d)
+            self.step_grid = nn.Embedding(n_pos * SUMMARY_VALUES, d)
 
     def forward(self, batch: dict) -> torch.Tensor:
         missing = [k for k in _EMBED_KEYS if k not in batch]
@@ -113,8 +113,10 @@ class GatoEmbedding(nn.Module):
         img = img + self.patch_row(batch["patch_row"][is_image]) + self.patch_col(batch["patch_col"][is_image])
         x = x.masked_scatter(is_image.unsqueeze(-1), img.to(x.dtype))  # row-major (b, t) order
         x = x + self.obs_pos(batch["obs_pos"])
+        if self.value_dir is not None or self.step_dir is not None:
+            c = continuous_value(batch["tokens"])  # (B, T), 0 for every non-continuous token
         if self.value_dir is not None:
-            phi = value_features(continuous_value(batch["tokens"]), self.n_value).to(x.dtype)  # (B, T, F)
+            phi = value_features(c, self.n_value).to(x.dtype)  # (B, T, F)
             w = self.value_dir(batch["obs_pos"]).unflatten(-1, (self.n_value, -1))  # (B, T, F, D)
             x = x + (phi.unsqueeze(-1) * w).sum(-2)
         if self.step_dir is not None:
@@ -122,8 +124,7 @@ class GatoEmbedding(nn.Module):
             if missing:
                 raise ValueError(f"timestep_summary needs batch{missing}")
             tok, obs, pos = batch["tokens"], ~batch["is_action"], batch["obs_pos"]
-            c = continuous_value(tok) * (is_continuous(tok) & obs)  # (B, T)
-            v = c.unsqueeze(-1) * self.step_dir(pos)  # (B, T, D)
+            v = (c * obs).unsqueeze(-1) * self.step_dir(pos)  # (B, T, D): continuous observations only
             grid = (batch["kind"] == KIND_DISCRETE) & obs  # (B, T): a joint (position, value) row per cell
             v = v + self.step_grid(pos * SUMMARY_VALUES + tok % SUMMARY_VALUES) * grid.unsqueeze(-1)
             x = x + timestep_sums(v.to(x.dtype), tok == SEPARATOR_ID)
@@ -148,7 +149,7 @@ def timestep_sums(v: torch.Tensor, is_sep: torch.Tensor) -> torch.Tensor:
     of its row; zero elsewhere. A segment sum (no prefix-sum differences), so a chunk that holds whole timesteps
     gives the same result whatever precedes it (KV cache = recompute)."""
     b, t, d = v.shape
-    seg = (is_sep.long().cumsum(1) - is_sep.long()).clamp(max=t - 1)  # (B, T) timestep index within the row
+    seg = is_sep.long().cumsum(1) - is_sep.long()  # (B, T) separators before each token: its timestep, < T
     sums = torch.zeros_like(v).scatter_add_(1, seg.unsqueeze(-1).expand(b, t, d), v)  # (B, T, D) per segment
     return torch.gather(sums, 1, seg.unsqueeze(-1).expand(b, t, d)) * is_sep.unsqueeze(-1).to(v.dtype)
 
