@@ -532,8 +532,10 @@ def main() -> None:
 
     from gato.data.registry import get_task
     from gato.data.store import find_task_dirs, read_card
+    from gato.evaluate.config import SuiteConfig
     from gato.evaluate.policy import BatchedPolicy
-    from gato.evaluate.suite import SuiteConfig, default_max_context, prepare_task
+    from gato.evaluate.suite import prepare_task
+    from gato.inference.checkpoint import default_max_context
 
     precision, why = precision_of(args.precision)
     print(f"precision: {precision} ({why})", flush=True)

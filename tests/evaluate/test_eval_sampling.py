@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gato.evaluate.sampling import sample_restricted
+from gato.inference.sampling import sample_restricted
 
 finite = st.floats(-1e30, 1e30, allow_nan=False, allow_infinity=False)
 special = st.sampled_from([float("nan"), float("inf"), float("-inf"), 0.0, 1e38, -1e38])
