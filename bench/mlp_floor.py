@@ -5,7 +5,7 @@ needs on the same demonstrations, so a failure can be told apart: if the MLP als
 count (batches × 256 observation-action pairs) and succeeds with more, the task is sample-bound; if it succeeds
 with few, ``tiny``'s representation or context is what fails. Features (``--features``): ``raw`` (each value
 divided by its standard deviation over the data), ``mu`` (the mu-law code Gato's tokenizer bins, appendix B,
-before binning), ``fourier`` (the code and ``sin, cos(2^j pi c)``, j < 3: ``GatoConfig.value_octaves=3``).
+before binning), ``fourier`` (the code and ``sin(2^j pi c), cos(2^j pi c) - 1``, j < 3: ``GatoConfig.value_octaves=3``).
 A 2 × 256 GELU MLP, Adam 1e-3, batches of 256; discrete actions: cross-entropy and the argmax; a ``Box``
 action: mean squared error, clipped to the box. ``--episodes`` closed-loop episodes on seeds ``--seed + i``,
 normalized with the card's random and expert returns.
@@ -50,9 +50,12 @@ def features(x: np.ndarray, kind: str, std: np.ndarray) -> np.ndarray:
     c = np.clip(mu_law(x), -1.0, 1.0)
     if kind == "mu":
         return c.astype(np.float32)
-    # "fourier": the features GatoConfig.value_octaves=3 gives the model's value term
-    feats = [c] + [f(2.0**j * np.pi * c) for j in range(3) for f in (np.sin, np.cos)]
-    return np.concatenate(feats, axis=-1).astype(np.float32)
+    import torch
+
+    from gato.model.embedding import value_features
+
+    # "fourier": the features GatoConfig.value_octaves=3 gives the model's value term, per value
+    return value_features(torch.from_numpy(c.astype(np.float32)), 7).flatten(-2).numpy()
 
 
 def train_and_play(x, y, discrete: bool, kind: str, iters: int, task, episodes: int, seed: int) -> dict:
