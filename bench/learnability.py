@@ -59,9 +59,11 @@ ARM_FLAGS = {
     "nl": "observation_lookup",  # inverted below: the arm drops the lookup row
     "ts": "timestep_summary",
     "vf": "value_octaves",  # an int below: the arm sets VALUE_OCTAVES
+    "go": "output_sigma",  # a float below: the arm sets OUTPUT_SIGMA
 }
 LABEL_SIGMA = 8.0
 VALUE_OCTAVES = 3
+OUTPUT_SIGMA = 0.1
 
 
 def arm_overrides(arm: str) -> dict:
@@ -76,6 +78,7 @@ def arm_overrides(arm: str) -> dict:
     out["observation_lookup"] = "nl" not in parts
     out["label_sigma"] = LABEL_SIGMA if "ls" in parts else 0.0
     out["value_octaves"] = VALUE_OCTAVES if "vf" in parts else 0
+    out["output_sigma"] = OUTPUT_SIGMA if "go" in parts else 0.0
     return out
 
 

@@ -21,6 +21,7 @@ def test_arms_map_to_training_flags():
     base = lb.arm_overrides("base")
     assert not any(v for k, v in base.items() if k not in ("label_sigma", "observation_lookup"))
     assert base["label_sigma"] == 0.0 and base["observation_lookup"] is True  # the paper's embedding
+    assert base["output_sigma"] == 0.0  # and the paper's tied output
     assert lb.arm_overrides("ve+nl+pk") | {} == {
         **base,
         "value_embedding": True,
@@ -30,6 +31,7 @@ def test_arms_map_to_training_flags():
     ve_za = lb.arm_overrides("ve+za")
     assert ve_za["value_embedding"] and ve_za["zero_action_inputs"] and not ve_za["obs_text_targets"]
     assert lb.arm_overrides("ls")["label_sigma"] == lb.LABEL_SIGMA
+    assert lb.arm_overrides("ve+go")["output_sigma"] == lb.OUTPUT_SIGMA > 0
     with pytest.raises(ValueError, match="unknown part"):
         lb.arm_overrides("ve+bogus")
 

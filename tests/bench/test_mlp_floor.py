@@ -44,3 +44,19 @@ def test_mlp_floor_learns_cartpole_and_prints_json(tmp_path):
         [sys.executable, str(BENCH / "mlp_floor.py"), "--data", str(tmp_path / "nope")], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "no card.json" in bad.stderr
+
+
+def test_mlp_floor_box_heads_run_on_the_paper_bins(tmp_path):
+    from gato.data.collect import collect_task
+
+    collect_task("control/Pendulum-v1", tmp_path, episodes=2, seed=0, workers=1, progress=False)
+    argv = [sys.executable, str(BENCH / "mlp_floor.py"), "--data", str(tmp_path / "control__Pendulum-v1")]
+    argv += ["--head", "regress", "bins", "gauss", "--iters", "30", "--episodes", "1"]
+    out = json.loads(
+        subprocess.run(argv, capture_output=True, text=True, check=True, timeout=300).stdout.splitlines()[-1]
+    )
+    assert [r["head"] for r in out["rows"]] == ["regress", "bins", "gauss"]
+    for row in out["rows"]:
+        assert len(row["returns"]) == 1 and -2000 < row["mean_return"] <= 0  # Pendulum's reward is a cost
+    bad = subprocess.run([*argv[:4], "--head", "lookup"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--head" in bad.stderr

@@ -62,7 +62,7 @@ def test_scaling_end_to_end(toy_provider, toy_data, tmp_path):
     assert s["config"]["precision"] == resolve_precision("auto", "auto")[0]  # resolved, never "auto"
     state = json.loads(next((out / "debug").glob("checkpoint-*/trainer_state.json")).read_text())
     assert state["train_config"]["precision"] == s["config"]["precision"]
-    for p, params in (("debug", 1_139_456), ("tiny", 6_651_040)):
+    for p, params in (("debug", 1_139_456), ("tiny", 6_651_168)):
         v = s["presets"][p]
         assert v["steps"] == 4 and v["params"] == params
         assert [x["tokens"] for x in v["loss"]] == [128, 256, 384, 512]

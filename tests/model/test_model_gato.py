@@ -150,8 +150,8 @@ def test_preset_parameter_counts():
             counts[name] = GatoModel(get_preset(name)).num_parameters()
     assert counts == {  # the table in configuration_gato's docstring
         "debug": 1_139_456,
-        "tiny": 6_651_040,  # 65,664 of them the value embedding (513 x 128), 1,116,288 the timestep summary
-        "small": 24_038_016,
+        "tiny": 6_651_168,  # 65,664 the value embedding (513 x 128), 1,116,288 the timestep summary, 128 the Gaussian
+        "small": 24_038_336,
         "gato-79m": 103_433_088,
         "gato-364m": 508_658_304,
         "gato-1.18b": 1_685_161_088,

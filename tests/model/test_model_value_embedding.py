@@ -67,6 +67,7 @@ def test_kind_embedding_separates_text_from_discrete_values_with_the_same_id():
         dict(value_embedding=True),
         dict(kind_embedding=True, value_embedding=True, value_output=True),
         dict(value_embedding=True, observation_lookup=False),
+        dict(value_embedding=True, continuous_output_sigma=0.1),
     ],
 )
 def test_kv_cache_equals_recompute_with_the_additions(kw):
@@ -89,12 +90,13 @@ def test_configs_without_the_new_fields_load_with_them_off(tmp_path):
     model = _model()
     model.save_pretrained(tmp_path)
     cfg = json.loads((tmp_path / "config.json").read_text())
-    for k in ("value_embedding", "kind_embedding", "continuous_label_sigma"):
+    for k in ("value_embedding", "kind_embedding", "continuous_label_sigma", "continuous_output_sigma"):
         cfg.pop(k)
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     loaded = GatoModel.from_pretrained(tmp_path)
     c = loaded.config
     assert not c.value_embedding and not c.kind_embedding and c.continuous_label_sigma == 0.0
+    assert c.continuous_output_sigma == 0.0 and loaded.gauss_out is None
     batch = _batch(1)
     with torch.no_grad():
         torch.testing.assert_close(loaded(batch).loss, model(batch).loss)
@@ -152,6 +154,51 @@ def test_value_output_changes_only_continuous_logits_and_vocab_range_slices_agre
         assert (a[..., lo:hi] - b[..., lo:hi]).abs().max() > 1e-4
         last = valued(batch, logits="last", vocab_range=(lo + 10, lo + 50)).logits
         torch.testing.assert_close(last, b[:, -1, lo + 10 : lo + 50], atol=1e-5, rtol=1e-5)
+
+
+def test_gaussian_output_replaces_only_the_continuous_logits_by_a_gaussian_over_bins():
+    plain, gauss = _model(), _model(continuous_output_sigma=0.1)
+    assert gauss.load_state_dict(plain.state_dict(), strict=False).missing_keys == ["gauss_out.weight"]
+    gauss.gauss_out.weight.data.normal_(0.0, 1.0)
+    batch = _batch(train=False)
+    lo, hi = CONTINUOUS_OFFSET, CONTINUOUS_OFFSET + CONTINUOUS_BINS
+    hidden = []
+    gauss.ln_f.register_forward_hook(lambda mod, inp, out: hidden.append(out))
+    with torch.no_grad():
+        a, b = plain(batch, logits="all").logits, gauss(batch, logits="all").logits
+        torch.testing.assert_close(a[..., :lo], b[..., :lo].to(a.dtype))
+        torch.testing.assert_close(a[..., hi:], b[..., hi:].to(a.dtype))
+        # each position's bins hold (c mu - c^2 / 2) / sigma^2: a parabola in the centre c peaking at mu
+        c = continuous_value(torch.arange(lo, hi))
+        cont = b[..., lo:hi]
+        mu = hidden[0] @ gauss.gauss_out.weight[0]  # (B, T): the learned read-out of the hidden state
+        torch.testing.assert_close(cont, (mu.unsqueeze(-1) * c - 0.5 * c * c) / 0.01, atol=1e-3, rtol=1e-4)
+        # the softmax over the bins peaks at the bin holding mu (clamped into [-1, 1])
+        peak = continuous_value(cont.argmax(-1) + lo)
+        assert (peak - mu.clamp(-1, 1)).abs().max() <= 2.0 / CONTINUOUS_BINS
+        last = gauss(batch, logits="last", vocab_range=(lo - 5, lo + 50)).logits
+        torch.testing.assert_close(last, b[:, -1, lo - 5 : lo + 50], atol=1e-4, rtol=1e-5)
+    with pytest.raises(ValueError, match="continuous_output_sigma"):
+        get_preset("debug", continuous_output_sigma=-0.1)
+    with pytest.raises(ValueError, match="choose one"):
+        get_preset("debug", continuous_output_sigma=0.1, value_output=True)
+
+
+def test_gaussian_output_loss_pulls_its_centre_towards_the_logged_value():
+    model = _model(continuous_output_sigma=0.1)
+    batch, cont = _continuous_action_batch()
+    out = model(batch)
+    grad = torch.autograd.grad(out.loss, model.gauss_out.weight)[0]
+    assert grad.abs().sum() > 0  # the continuous action targets train the centre's read-out
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(30):
+        out = model(batch)
+        opt.zero_grad()
+        out.loss.backward()
+        opt.step()
+        losses.append(out.token_loss[cont].mean().item())
+    assert losses[-1] < 0.5 * losses[0]  # the continuous actions' cross-entropy falls
 
 
 def test_no_observation_lookup_drops_only_continuous_observation_rows():

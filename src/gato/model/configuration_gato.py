@@ -10,8 +10,8 @@ counted once; ``trunk`` = transformer blocks only):
 preset          blocks  heads  width  FFN    kv    total          trunk
 ==============  ======  =====  =====  =====  ====  =============  =============
 ``debug``       2       2      32     64     16    1,139,456      21,312
-``tiny``        4       4      128    512    32    6,651,040      1,057,280
-``small``       6       5      320    1280   64    24,038,016     9,863,040
+``tiny``        4       4      128    512    32    6,651,168      1,057,280
+``small``       6       5      320    1280   64    24,038,336     9,863,040
 ``gato-79m``    8       24     768    3072   32    103,433,088    75,601,920
 ``gato-364m``   12      12     1536   6144   128   508,658,304    453,298,176
 ``gato-1.18b``  24      16     2048   8192   128   1,685,161,088  1,611,448,320
@@ -93,6 +93,13 @@ class GatoConfig:
     (the tied lookup row), so the logits over an action's 1024 bins hold a parabola in the value whose peak the
     model places linearly (a lookup row alone knows nothing of its neighbours). Ids and the loss stay the
     paper's. False: the paper's tied output, and the configs saved before the field existed."""
+    continuous_output_sigma: float = 0.0
+    """> 0: the logits of the continuous bins (what an action dimension is sampled from) are the log of a
+    Gaussian of this std (in value units, the bins spanning [-1, 1]) centred at a learned linear read-out of
+    the hidden state, in place of the tied lookup rows: 1024 independent rows learn each bin from its own
+    rare examples, a Gaussian's centre learns from all of them as a regression does (``docs/design.md``,
+    measured). Ids, sampling and the cross-entropy loss stay the paper's. 0: the tied rows (the paper), and
+    the configs saved before the field existed."""
     kind_embedding: bool = False
     """Add a learned modality embedding (text, image, discrete, continuous, separator) to every token. The paper
     lets discrete values reuse text ids [0, 1024), so a grid cell's value 3 and the text piece 3 share one row;
@@ -129,6 +136,13 @@ class GatoConfig:
         if not (isinstance(self.continuous_label_sigma, int | float) and 0.0 <= self.continuous_label_sigma <= 256):
             raise ValueError(
                 f"GatoConfig.continuous_label_sigma must be in [0, 256] bins, got {self.continuous_label_sigma!r}"
+            )
+        sigma = self.continuous_output_sigma
+        if not (isinstance(sigma, int | float) and 0.0 <= sigma <= 2.0):
+            raise ValueError(f"GatoConfig.continuous_output_sigma must be in [0, 2] (value units), got {sigma!r}")
+        if sigma > 0 and self.value_output:
+            raise ValueError(
+                "GatoConfig.continuous_output_sigma and value_output both set the continuous bins' logits; choose one"
             )
         for key in ("dropout", "stochastic_depth"):
             value = getattr(self, key)
@@ -183,13 +197,14 @@ class GatoConfig:
         return cls.from_dict(json.loads(p.read_text()))
 
 
-_CPU = dict(value_embedding=True, observation_lookup=False, timestep_summary=True)
+_CPU = dict(value_embedding=True, observation_lookup=False, timestep_summary=True, continuous_output_sigma=0.1)
 PRESETS: dict[str, GatoConfig] = {
     "debug": GatoConfig(name="debug", n_layer=2, n_head=2, d_model=32, d_ff=64, head_dim=16, patch_channels=32),
     # the CPU presets add the value embedding (CartPole alone, 3 minutes: 12.1 normalized without, 99.6 with)
     # and embed continuous observations by it alone (LunarLander -34.8 -> -1.1, DM Control cartpole-balance
     # 14.2 -> 41.2) and give each separator a summary of its timestep's observation (LunarLander 4.6 -> 52.0,
-    # BabyAI GoToRedBall 51.2 -> 76.4; docs/design.md); debug stays the paper's reading for its golden losses
+    # BabyAI GoToRedBall 51.2 -> 76.4) and read a continuous action's bins as a Gaussian around a learned
+    # centre (Meta-World reach 12.7 -> 46.4; docs/design.md); debug stays the paper's reading for its golden losses
     "tiny": GatoConfig(name="tiny", n_layer=4, n_head=4, d_model=128, d_ff=512, head_dim=32, patch_channels=32, **_CPU),
     "small": GatoConfig(
         name="small", n_layer=6, n_head=5, d_model=320, d_ff=1280, head_dim=64, patch_channels=64, **_CPU

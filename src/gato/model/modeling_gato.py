@@ -149,6 +149,8 @@ class GatoModel(nn.Module):
         self.blocks = nn.ModuleList([Block(config) for _ in range(config.n_layer)])
         self.ln_f = nn.LayerNorm(config.d_model, eps=config.layer_norm_eps)
         self.value_out = nn.Linear(2, config.d_model, bias=False) if config.value_output else None  # (c, c^2) -> D
+        # continuous_output_sigma: the centre mu = h . u of a fixed-width Gaussian over the continuous bins
+        self.gauss_out = nn.Linear(config.d_model, 1, bias=False) if config.continuous_output_sigma > 0 else None
         self.apply(self._init_weights)
         for name, p in self.named_parameters():  # GPT-2 scaled init of residual projections
             if name.endswith(("attn.proj.weight", "mlp.proj.weight")):
@@ -199,25 +201,44 @@ class GatoModel(nn.Module):
         h = self.ln_f(x)  # (B, T, D)
         w = self.output_weight()  # (V, D), tied to the input lookup
         out = GatoOutput()
+        a, b = vocab_range if vocab_range is not None else (0, w.shape[0])
         if vocab_range is not None:
-            a, b = vocab_range
             if not 0 <= a < b <= w.shape[0]:
                 raise ValueError(f"vocab_range={vocab_range} must satisfy 0 <= a < b <= vocab_size={w.shape[0]}")
-            w = w[a:b]  # (b - a, D)
             if logits == "targets":
                 if "loss_mask" not in batch:
                     raise ValueError("logits='targets' needs batch['loss_mask']")
-                out.logits = F.linear(h[:, :-1][batch["loss_mask"][:, 1:]], w)  # (N, b - a)
+                out.logits = self.project(h[:, :-1][batch["loss_mask"][:, 1:]], w, a, b)  # (N, b - a)
                 return out
         if logits == "all":
-            out.logits = F.linear(h, w)  # (B, T, V)
+            out.logits = self.project(h, w, a, b)  # (B, T, V)
         elif logits == "last":
-            out.logits = F.linear(h[:, -1], w)  # (B, V)
+            out.logits = self.project(h[:, -1], w, a, b)  # (B, V)
         if logits in ("targets", "all") and "loss_mask" in batch and vocab_range is None:
             self._loss(h, w, batch, out, full=logits == "all")
         elif logits == "targets":
             raise ValueError("logits='targets' needs batch['loss_mask']")
         return out
+
+    def project(self, h: torch.Tensor, w: torch.Tensor, a: int = 0, b: int | None = None) -> torch.Tensor:
+        """Logits (..., b - a) of ids ``[a, b)`` from hidden states ``h`` (..., D) and the output layer ``w``.
+
+        With ``config.continuous_output_sigma`` (σ) the continuous bins' logits are not their rows' but
+        ``(c mu - c^2 / 2) / σ^2`` with ``c`` the bin's centre and ``mu = h . u`` (learned ``u``): the log of a
+        Gaussian of std σ centred at ``mu``, less a constant. Cross-entropy over the bins then pulls ``mu``
+        towards the logged value as a regression would, where 1024 free rows each learn alone. Computed in
+        float32: bf16 cannot resolve neighbouring bins' logits of magnitude ~1/σ^2."""
+        b = w.shape[0] if b is None else b
+        logits = F.linear(h, w[a:b])
+        lo, hi = max(a, CONTINUOUS_OFFSET), min(b, CONTINUOUS_OFFSET + CONTINUOUS_BINS)
+        if self.gauss_out is None or lo >= hi:
+            return logits
+        inv_var = 1.0 / self.config.continuous_output_sigma**2
+        mu = (h.float() * self.gauss_out.weight[0].float()).sum(-1, keepdim=True)  # (..., 1), float32
+        c = continuous_value(torch.arange(lo, hi, device=h.device))  # (K,)
+        logits = logits.float()
+        logits[..., lo - a : hi - a] = (mu * c - 0.5 * c * c) * inv_var
+        return logits
 
     def _loss(self, h, w, batch, out: GatoOutput, full: bool) -> None:
         """Eq. 2 of §2.3: cross-entropy of tokens[t+1] from position t where loss_mask[t+1], averaged over
@@ -228,7 +249,7 @@ class GatoModel(nn.Module):
         if full:
             logits = out.logits[:, :-1][sel]  # (N, V)
         else:
-            logits = F.linear(h[:, :-1][sel], w)  # (N, V)
+            logits = self.project(h[:, :-1][sel], w)  # (N, V)
             out.logits = logits
         token_loss = F.cross_entropy(logits.float(), targets, reduction="none")  # (N,)
         sigma = self.config.continuous_label_sigma

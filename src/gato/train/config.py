@@ -109,7 +109,7 @@ class TrainConfig:
     )
     value_output: bool | None = option(
         None,
-        "continuous bins' output rows add a learned Fourier function of their value (config.value_output) "
+        "continuous bins' output rows add a learned parabola in their value (config.value_output) "
         "(default: preset, or the checkpoint's)",
         negatable=True,
     )
@@ -140,6 +140,11 @@ class TrainConfig:
         None,
         "continuous action targets: Gaussian over bins with this std in bins, 0 = one-hot "
         "(config.continuous_label_sigma) (default: preset, or the checkpoint's)",
+    )
+    output_sigma: float | None = option(
+        None,
+        "continuous bins' logits: a Gaussian of this std (value units) around a learned centre, 0 = the tied "
+        "rows (config.continuous_output_sigma) (default: preset, or the checkpoint's)",
     )
     obs_text_targets: bool | None = option(
         None,
@@ -222,6 +227,11 @@ class TrainConfig:
                     *flag_of(self, "label_sigma"),
                     self.label_sigma is None or 0 <= self.label_sigma <= 256,
                     "in [0, 256] bins",
+                ),
+                (
+                    *flag_of(self, "output_sigma"),
+                    self.output_sigma is None or 0 <= self.output_sigma <= 2,
+                    "in [0, 2] (value units)",
                 ),
                 *(
                     (*flag_of(self, k), getattr(self, k) >= 0, ">= 0")

@@ -80,6 +80,7 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         ("timestep_summary", "timestep_summary"),
         ("value_octaves", "value_octaves"),
         ("label_sigma", "continuous_label_sigma"),
+        ("output_sigma", "continuous_output_sigma"),
     ):
         if getattr(cfg, flag) is not None:  # None keeps the preset's (or the checkpoint's) value
             changes[key] = getattr(cfg, flag)
