@@ -82,6 +82,15 @@ def arm_overrides(arm: str) -> dict:
     return out
 
 
+def preset_digest() -> str:
+    """8 hex digits of the ``tiny`` preset's config: the run directory of the 'preset' arm changes with it."""
+    import hashlib
+
+    from gato.model import get_preset
+
+    return hashlib.sha1(json.dumps(get_preset("tiny").to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+
+
 def collect(task_id: str, data: Path, episodes: int) -> Path:
     from gato.data.collect import collect_task
     from gato.data.store import task_dir_name
@@ -326,7 +335,9 @@ def main(argv=None) -> dict:
             shape += f"__B{args.batch_size}" if args.batch_size else ""
             shape += f"__lr{args.lr:g}" if args.lr else ""
             shape += "__compiled" if args.compile else ""
-            run = work / "runs" / f"{task_dir.name}__{arm}__{args.minutes:g}m{shape}"
+            # 'preset' names what the preset is now: a run cached under an earlier preset is not reused
+            name = f"preset-{preset_digest()}" if arm == "preset" else arm
+            run = work / "runs" / f"{task_dir.name}__{name}__{args.minutes:g}m{shape}"
             tr = train_arm(
                 task_dir,
                 run,

@@ -67,3 +67,13 @@ def test_markdown_table_has_one_row_per_run():
 
 def test_continuous_actions_tells_box_from_discrete_tasks():
     assert lb.continuous_actions("control/Pendulum-v1") and not lb.continuous_actions("control/CartPole-v1")
+
+
+def test_preset_runs_are_cached_per_preset_config(monkeypatch):
+    from gato.model import configuration_gato
+
+    digest = lb.preset_digest()
+    assert len(digest) == 8 and digest == lb.preset_digest()
+    tiny = configuration_gato.PRESETS["tiny"]
+    monkeypatch.setitem(configuration_gato.PRESETS, "tiny", tiny.replace(continuous_output_sigma=0.0))
+    assert lb.preset_digest() != digest  # a run under an earlier preset is not reused as 'preset'
