@@ -4,6 +4,7 @@ action sampling (paper §2.4 and appendix G), measured in one run on the same we
     .venv/bin/python bench/action_latency.py                   # tiny preset, CPU, 1 torch thread, --precision auto
     .venv/bin/python bench/action_latency.py --precision fp32 # the exact reference (auto: bf16 on AMX/AVX512-BF16)
     .venv/bin/python bench/action_latency.py --device cuda --threads 0
+    .venv/bin/python bench/action_latency.py --precision fp32 --profile parallel  # where the time goes
 
 Task shape: Meta-World (39-d continuous observation, 4-d continuous action), so a timestep is
 39 + 1 + 4 = 44 tokens. The spec is built from Box spaces (no metaworld import). The model is the ``tiny``
@@ -20,7 +21,9 @@ state at a full context); ``all``: every action, re-prefills included (amortized
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
+import pstats
 import sys
 import time
 from pathlib import Path
@@ -63,6 +66,12 @@ def main() -> None:
         "bf16: autocast with bf16 KV caches",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--profile",
+        choices=["full_recompute", "kv_cache", "parallel"],
+        default=None,
+        help="print where that mode's timed actions spend their time (cProfile, top 15 by own time) to stderr",
+    )
     args = p.parse_args()
     if args.device.startswith("cuda"):
         import torch
@@ -108,10 +117,13 @@ def main() -> None:
         n_steps = args.steps if name != "full_recompute" else (args.full_steps or max(args.steps // 2, 1))
         warmup = (args.max_context - len(prompt)) // STEP_TOKENS  # fill the window before timing
         full, every, prefill = [], [], []
+        prof = cProfile.Profile() if name == args.profile else None
         for i in range(warmup + n_steps):
             obs = obs_rng.normal(size=39).astype(np.float32)
             before, cuts = len(policy.window(0)), policy.stats["cuts"]
             sync()
+            if prof is not None and i == warmup:
+                prof.enable()
             t0 = time.perf_counter()
             policy.act(obs)
             sync()
@@ -123,6 +135,10 @@ def main() -> None:
                 prefill.append(dt)
             elif before + STEP_TOKENS >= full_from:
                 full.append(dt)
+        if prof is not None:
+            prof.disable()
+            print(f"--profile {name}: {n_steps} actions (profiled, so slower than timed above)", file=sys.stderr)
+            pstats.Stats(prof, stream=sys.stderr).sort_stats("tottime").print_stats(15)
         results[name] = {
             "full_context": stats(full),
             "all": stats(every),
