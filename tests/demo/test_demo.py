@@ -36,6 +36,7 @@ def test_short_demo_end_to_end(tmp_path):
     assert len(list((out / "run").glob("checkpoint-*"))) >= 2  # one per half at least
     # on the clock the step count depends on the machine's load; the warm-up ends at 5% of the budget at the latest
     assert steps[-1] >= 4
+    assert json.loads((latest / "config.json").read_text())["zero_action_inputs"]  # the demo's recipe
     assert {"collect", "train (first half)", "train (resumed, second half)", "evaluate"} <= set(cfg.timings)
     lrs = [json.loads(line)["lr"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
     peak = lrs.index(max(lrs))  # on the clock: the learning rate only falls after its warm-up

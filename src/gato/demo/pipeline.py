@@ -174,7 +174,10 @@ def run_demo(cfg: DemoConfig) -> Path:
         _check(vl_build(argv), "vision-language data")
     tokenizer = data / "tokenizer" / "tokenizer.model"
     # 512-token windows hold three BabyAI timesteps (~157 tokens each) and cost less attention than 1024; text and
-    # vision weigh half a control domain, since the demo's scores are the control tasks'
+    # vision weigh half a control domain, since the demo's scores are the control tasks'. Action inputs are zeroed
+    # (appendix G): with ~100 steps' worth of batches per task the model otherwise learns to repeat its previous
+    # action (the demo's LunarLander fired its main engine on 97% of its own states; alone, 1 minute of training:
+    # -1.1 normalized with action inputs, 57.9 without; docs/results.md)
     common = [
         "--preset",
         cfg.preset,
@@ -195,6 +198,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         "--domain-weights",
         "text=0.5",
         "vision=0.5",
+        "--zero-action-inputs",
     ]
 
     train_s = max(30.0, TRAIN_SHARE * (budget_s - (time.perf_counter() - t_start)))
