@@ -82,13 +82,13 @@ def arm_overrides(arm: str) -> dict:
     return out
 
 
-def preset_digest() -> str:
-    """8 hex digits of the ``tiny`` preset's config: the run directory of the 'preset' arm changes with it."""
+def preset_digest(preset: str = "tiny") -> str:
+    """8 hex digits of ``preset``'s config: the run directory of the 'preset' arm changes with it."""
     import hashlib
 
     from gato.model import get_preset
 
-    return hashlib.sha1(json.dumps(get_preset("tiny").to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+    return hashlib.sha1(json.dumps(get_preset(preset).to_dict(), sort_keys=True).encode()).hexdigest()[:8]
 
 
 def collect(task_id: str, data: Path, episodes: int) -> Path:
@@ -97,6 +97,34 @@ def collect(task_id: str, data: Path, episodes: int) -> Path:
 
     collect_task(task_id, data, episodes=episodes, seed=0, workers=1, progress=False)
     return data / task_dir_name(task_id)
+
+
+def arm_model_config(arm: str, preset: str = "tiny") -> dict:
+    """The model config (``config.json``'s dict) that training ``arm`` on ``preset`` would save now."""
+    from gato.model import get_preset
+    from gato.train.config import TrainConfig
+    from gato.train.loop import _model_config
+
+    cfg = TrainConfig(out="-", preset=preset, data=("-",), **arm_overrides(arm)).resolved()
+    # any narrowed size stands for "live": the trainer takes the tokenizer's (1,024 without one)
+    return _model_config(get_preset(preset), cfg).replace(text_vocab_size=1024 if cfg.live_vocab else 0).to_dict()
+
+
+def cached_run_matches(run: Path, arm: str, preset: str = "tiny") -> bool:
+    """Whether the finished run in ``run`` trained the model config ``arm`` would train now: a run cached under
+    an earlier preset (a field added since, a default changed) is trained again, never silently reused."""
+    from gato.model import GatoConfig
+    from gato.train.checkpoint import latest_checkpoint
+
+    ckpt = latest_checkpoint(run)
+    if ckpt is None or not (Path(ckpt) / "config.json").is_file():
+        return False
+    # a field the saved config lacks takes its class default, which reproduces what the run trained
+    saved = GatoConfig.load(Path(ckpt) / "config.json").to_dict()
+    now = arm_model_config(arm, preset)
+    # the trainer sizes text_vocab_size from the task's tokenizer: only whether it narrows the output is known here
+    live = bool(now.pop("text_vocab_size"))
+    return bool(saved.pop("text_vocab_size")) == live and saved == now
 
 
 def train_arm(
@@ -110,21 +138,23 @@ def train_arm(
     batch,
     lr=None,
     compile=False,
+    preset: str = "tiny",
 ) -> dict:
     from gato.train.checkpoint import latest_checkpoint
     from gato.train.config import TrainConfig
     from gato.train.loop import train
 
     done = run / "done.json"
-    if done.is_file():
+    if done.is_file() and cached_run_matches(run, arm, preset):
         return json.loads(done.read_text())
-    if latest_checkpoint(run) is not None:  # an interrupted run: start it again (the time budget restarts)
+    if done.is_file() or latest_checkpoint(run) is not None:  # stale or interrupted: train again from scratch
         import shutil
 
+        print(f"learnability: {run.name}: {'stale' if done.is_file() else 'interrupted'} run, training again")
         shutil.rmtree(run)
     cfg = TrainConfig(
         out=str(run),
-        preset="tiny",
+        preset=preset,
         data=(str(task_dir),),
         steps=1_000_000,
         max_minutes=minutes,
@@ -295,6 +325,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--batch-size", type=int, default=None, help="training batch size (default: the preset's)")
     ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: the preset's)")
     ap.add_argument("--compile", action="store_true", help="gato train --compile (compiled blocks)")
+    ap.add_argument("--preset", default="tiny", help="model preset trained on each task (a CPU preset)")
     ap.add_argument("--precision", default="fp32", help="training and evaluation precision")
     ap.add_argument(
         "--decodes",
@@ -335,8 +366,9 @@ def main(argv=None) -> dict:
             shape += f"__B{args.batch_size}" if args.batch_size else ""
             shape += f"__lr{args.lr:g}" if args.lr else ""
             shape += "__compiled" if args.compile else ""
+            shape += f"__{args.preset}" if args.preset != "tiny" else ""
             # 'preset' names what the preset is now: a run cached under an earlier preset is not reused
-            name = f"preset-{preset_digest()}" if arm == "preset" else arm
+            name = f"preset-{preset_digest(args.preset)}" if arm == "preset" else arm
             run = work / "runs" / f"{task_dir.name}__{name}__{args.minutes:g}m{shape}"
             tr = train_arm(
                 task_dir,
@@ -349,6 +381,7 @@ def main(argv=None) -> dict:
                 args.batch_size,
                 args.lr,
                 args.compile,
+                args.preset,
             )
             for decode in task_decodes:
                 ev_dir = run / ("eval" if decode == "mode" else f"eval__{decode}")

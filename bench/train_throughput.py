@@ -9,6 +9,10 @@ vocabulary; the plain decoder projects every position and takes the cross-entrop
 
     .venv/bin/python bench/train_throughput.py [--preset tiny] [--batch-size 8] [--seq-len 1024] [--seconds 50]
 
+``--live-vocab N`` (default 8,000) also times Gato whose output leaves out the text ids past a tokenizer of
+``N`` pieces (``config.text_vocab_size``, what ``gato train --live-vocab`` sets); the batches' text is drawn
+from those ``N`` pieces for every model, so the three see the same tokens.
+
 Tokens/s use the median step time; steps of the two models alternate so that load from other processes
 on a shared machine affects both alike. The last stdout line is one JSON object with the figures and
 machine info.
@@ -44,7 +48,8 @@ GRID = TimestepSpec(
 )
 
 
-def make_batch(rng: np.random.Generator, batch_size: int, seq_len: int) -> dict:
+def make_batch(rng: np.random.Generator, batch_size: int, seq_len: int, text_ids: int = 32000) -> dict:
+    """Mixed rows; text pieces drawn from ``[0, text_ids)`` (a tokenizer of that size)."""
     seqs = []
     for row in range(batch_size):
         kind = row % 4  # rows: continuous control, text, grid control, text
@@ -57,7 +62,7 @@ def make_batch(rng: np.random.Generator, batch_size: int, seq_len: int) -> dict:
             grid = {"image": rng.integers(0, 11, (t, 7, 7, 3)).astype(np.uint8), "direction": rng.integers(0, 4, t)}
             seq = GRID.tokenize_episode(grid, rng.integers(0, 7, t))
         else:
-            seq = TokenSequence.from_tokens(rng.integers(0, 32000, seq_len), kind=KIND_TEXT, loss=True)
+            seq = TokenSequence.from_tokens(rng.integers(0, text_ids, seq_len), kind=KIND_TEXT, loss=True)
         seqs.append(seq[:seq_len])
     return collate(seqs, seq_len, train=True, rng=rng)
 
@@ -109,13 +114,22 @@ def main() -> None:
     p.add_argument(
         "--compile", action="store_true", help="also time Gato with its blocks compiled (gato train --compile)"
     )
+    p.add_argument(
+        "--live-vocab",
+        type=int,
+        default=8000,
+        help="also time Gato whose output covers this many text ids (config.text_vocab_size, gato train "
+        "--live-vocab with a tokenizer of that size; the demo's has 8,000); the batches' text is drawn from "
+        "that many pieces; 0: skip",
+    )
     args = p.parse_args()
     precision, precision_why = bench_precision(args.precision, "cpu")
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    batches = [make_batch(rng, args.batch_size, args.seq_len) for _ in range(4)]
+    text_ids = args.live_vocab or 32000
+    batches = [make_batch(rng, args.batch_size, args.seq_len, text_ids) for _ in range(4)]
     config = get_preset(args.preset, stochastic_depth=0.0)
     gato, plain = GatoModel(config).train(), PlainDecoder(config).train()
 
@@ -129,6 +143,10 @@ def main() -> None:
         return run
 
     runs = {"gato": step(gato, lambda m, b: m(b).loss), "plain": step(plain, lambda m, b: m(b))}
+    if args.live_vocab:  # the same weights, the output narrowed to the tokenizer's text ids
+        live = GatoModel(config.replace(text_vocab_size=args.live_vocab)).train()
+        live.load_state_dict(gato.state_dict())
+        runs["gato_live_vocab"] = step(live, lambda m, b: m(b).loss)
     compile_s = None
     if args.compile:
         import copy
@@ -167,6 +185,15 @@ def main() -> None:
         "timed_steps": len(times["gato"]),
         **(
             {
+                "live_vocab_text_ids": args.live_vocab,
+                "gato_live_vocab_tokens_per_s": round(tokens / float(np.median(times["gato_live_vocab"])), 1),
+                "live_vocab_speedup": round(gato_s / float(np.median(times["gato_live_vocab"])), 3),
+            }
+            if args.live_vocab
+            else {}
+        ),
+        **(
+            {
                 "gato_compiled_tokens_per_s": round(tokens / float(np.median(times["gato_compiled"])), 1),
                 "compile_speedup": round(gato_s / float(np.median(times["gato_compiled"])), 3),
                 "compile_seconds": round(compile_s, 1),
@@ -186,6 +213,11 @@ def main() -> None:
         f"MFU {mfu:.1%}: trunk {flops_per_token * tokens / gato_s / 1e9:.1f} GFLOP/s against a measured {precision} "
         f"matmul peak of {peak:.0f} GFLOP/s"
     )
+    if args.live_vocab:
+        print(
+            f"output over {args.live_vocab:,} text ids (config.text_vocab_size): "
+            f"{result['gato_live_vocab_tokens_per_s']:.0f} tok/s, {result['live_vocab_speedup']:.2f}x all 32,000"
+        )
     if args.compile:
         print(
             f"compiled blocks: {result['gato_compiled_tokens_per_s']:.0f} tok/s, "

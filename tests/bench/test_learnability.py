@@ -77,3 +77,35 @@ def test_preset_runs_are_cached_per_preset_config(monkeypatch):
     tiny = configuration_gato.PRESETS["tiny"]
     monkeypatch.setitem(configuration_gato.PRESETS, "tiny", tiny.replace(continuous_output_sigma=0.0))
     assert lb.preset_digest() != digest  # a run under an earlier preset is not reused as 'preset'
+
+
+def test_a_finished_run_is_reused_only_under_the_config_it_trained(tmp_path):
+    import json
+
+    from gato.model import GatoConfig
+
+    run = tmp_path / "run"
+    ckpt = run / "checkpoint-7"
+    ckpt.mkdir(parents=True)
+    (ckpt / "trainer_state.json").write_text("{}")
+    assert not lb.cached_run_matches(tmp_path / "nothing", "ve+za")  # no checkpoint: nothing to reuse
+    now = lb.arm_model_config("ve+za")
+    assert now["zero_action_inputs"] and now["value_embedding"] and now["name"] == "tiny"
+    (ckpt / "config.json").write_text(json.dumps(now))
+    assert lb.cached_run_matches(run, "ve+za")
+    assert not lb.cached_run_matches(run, "ve")  # another arm's config
+    assert not lb.cached_run_matches(run, "ve+za", preset="small")
+    # a config saved before a field existed reads as the field's class default: stale where the arm sets it
+    old = {k: v for k, v in now.items() if k not in ("continuous_output_sigma",)}
+    (ckpt / "config.json").write_text(json.dumps(old))
+    assert lb.cached_run_matches(run, "ve+za")  # the arm's value is the class default (0.0)
+    (ckpt / "config.json").write_text(json.dumps({**now, "continuous_output_sigma": 0.1}))
+    assert not lb.cached_run_matches(run, "ve+za")
+    # the output's text ids follow the task's tokenizer: any narrowed size matches, all 32,000 (a run from before
+    # --live-vocab) does not
+    assert now["text_vocab_size"] > 0
+    (ckpt / "config.json").write_text(json.dumps({**now, "text_vocab_size": 4000}))
+    assert lb.cached_run_matches(run, "ve+za")
+    (ckpt / "config.json").write_text(json.dumps({**now, "text_vocab_size": 0}))
+    assert not lb.cached_run_matches(run, "ve+za")
+    assert GatoConfig.from_dict(now).continuous_output_sigma == 0.0

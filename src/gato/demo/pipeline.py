@@ -93,10 +93,11 @@ def _metrics(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
 
 
-TRAIN_SHARE = 0.6
+TRAIN_SHARE = 0.75
+"""Fraction of the budget left after collection that training takes; evaluation and the report get the rest
+(a 30-minute demo on a 2-core AMX Xeon evaluated in 151 s, an eighth of what remained after collection)."""
 BABYAI_EPISODE_FACTOR = 10
 DEMO_SEQ_LEN = 512
-"""Fraction of the budget left after collection that training takes; evaluation and the report get the rest."""
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
 """What a demo directory holds (``calibration``: a timing run's directory, which older demos wrote): ``--fresh``
 deletes a directory only when it holds nothing else."""

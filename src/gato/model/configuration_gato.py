@@ -30,7 +30,14 @@ import json
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-from gato.tokenizers.constants import MAX_OBS_POSITION, PATCH_SIZE, POSITION_BINS, VOCAB_SIZE
+from gato.tokenizers.constants import (
+    DISCRETE_VOCAB,
+    MAX_OBS_POSITION,
+    PATCH_SIZE,
+    POSITION_BINS,
+    TEXT_VOCAB,
+    VOCAB_SIZE,
+)
 
 CONFIG_FILE = "config.json"
 
@@ -122,6 +129,14 @@ class GatoConfig:
     """Loss on continuous *action* targets: 0 is the paper's one-hot cross-entropy (§2.3, eq. 2); > 0 replaces
     the one-hot target by a Gaussian over the 1024 continuous bins with this standard deviation in bins
     (histogram loss, Imani & White 2018), crediting bins near the logged one. Only the training target changes."""
+    text_vocab_size: int = 0
+    """Text ids the output covers: ids ``[text_vocab_size, 32000)`` get no logit (``-inf``: never a target, never
+    sampled), so neither the loss nor sampling spends anything on pieces the text tokenizer does not have (the
+    demo's has 8,000; data without text needs only the 1,024 ids discrete values share). With the paper's
+    32,000-piece tokenizer nothing changes. Training time is dominated by the output layer and the softmax over
+    the vocabulary at every target, so leaving 24,000 dead columns out speeds it up (``docs/design.md``,
+    measured). The embedding table keeps every row, so a later run can widen it. 0: all 32,000 (the literal
+    reading, and the configs saved before the field existed); else in [1024, 32000]."""
     layer_norm_eps: float = 1e-5
     init_std: float = 0.02
     """Std of the normal init of embeddings and linear layers (N(0, 1) embeddings cause denormals on CPU)."""
@@ -154,6 +169,12 @@ class GatoConfig:
             raise ValueError(
                 "GatoConfig.observation_lookup=False needs value_embedding=True (nothing else carries "
                 "a continuous observation's value)"
+            )
+        n = self.text_vocab_size
+        if not isinstance(n, int) or not (n == 0 or DISCRETE_VOCAB <= n <= TEXT_VOCAB):
+            raise ValueError(
+                f"GatoConfig.text_vocab_size must be 0 (all {TEXT_VOCAB}) or in [{DISCRETE_VOCAB}, {TEXT_VOCAB}] "
+                f"(discrete values share the first {DISCRETE_VOCAB} text ids), got {n!r}"
             )
         if self.vocab_size < VOCAB_SIZE:
             raise ValueError(f"GatoConfig.vocab_size={self.vocab_size} is smaller than the token layout's {VOCAB_SIZE}")

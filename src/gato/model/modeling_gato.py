@@ -26,7 +26,7 @@ from gato.model.embedding import (  # noqa: F401 (re-exported: the model's publi
     value_features,
 )
 from gato.model.kv_cache import KVCache
-from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET
+from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET, TEXT_VOCAB
 
 WEIGHTS_FILE = "model.safetensors"
 
@@ -117,25 +117,39 @@ class Block(nn.Module):
 @dataclass
 class GatoOutput:
     """``logits``: (N, V) at target positions (``logits='targets'``), (B, T, V) (``'all'``), (B, V)
-    (``'last'``) or None. Loss fields are set when the batch has ``loss_mask`` and logits are 'targets'/'all'.
-    ``target_index``: (N, 2) (b, t) of each target token; ``token_loss``: its detached cross-entropy."""
+    (``'last'``) or None; column ``i`` is id ``i`` (``-inf`` for ids the output leaves out,
+    ``config.text_vocab_size``). Loss fields are set when the batch has ``loss_mask`` and logits are
+    'targets'/'all'. ``target_index``: (N, 2) (b, t) of each target token; ``token_loss``: its detached
+    cross-entropy."""
 
-    logits: torch.Tensor | None = None
     loss: torch.Tensor | None = None
     loss_sum: torch.Tensor | None = None
     num_targets: int = 0
     token_loss: torch.Tensor | None = None
     target_index: torch.Tensor | None = None
+    _logits: torch.Tensor | None = None
+    _expand: object = None  # the loss's compact logits are widened to id columns only when someone reads them
+
+    @property
+    def logits(self) -> torch.Tensor | None:
+        if self._expand is not None:
+            self._logits, self._expand = self._expand(self._logits), None
+        return self._logits
+
+    @logits.setter
+    def logits(self, value: torch.Tensor | None) -> None:
+        self._logits, self._expand = value, None
 
 
-def _histogram_loss(logits: torch.Tensor, bins: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Cross-entropy (N,) of full-vocabulary ``logits`` (N, V) against a Gaussian over the continuous bins
-    centred on ``bins`` (N,) with std ``sigma`` bins, integrated over each bin and renormalized (HL-Gauss)."""
+def _histogram_loss(logits: torch.Tensor, bins: torch.Tensor, sigma: float, at: int = CONTINUOUS_OFFSET):
+    """Cross-entropy (N,) of full-vocabulary ``logits`` (N, V), the continuous bins in columns ``[at, at+1024)``,
+    against a Gaussian over the bins centred on ``bins`` (N,) with std ``sigma`` bins, integrated over each bin
+    and renormalized (HL-Gauss)."""
     edges = torch.arange(CONTINUOUS_BINS + 1, device=logits.device, dtype=torch.float32)  # (K+1,)
     cdf = torch.special.ndtr((edges[None, :] - (bins[:, None].float() + 0.5)) / sigma)  # (N, K+1)
     q = cdf[:, 1:] - cdf[:, :-1]  # (N, K)
     q = q / q.sum(-1, keepdim=True)
-    logp = F.log_softmax(logits, dim=-1)[:, CONTINUOUS_OFFSET : CONTINUOUS_OFFSET + CONTINUOUS_BINS]  # (N, K)
+    logp = F.log_softmax(logits, dim=-1)[:, at : at + CONTINUOUS_BINS]  # (N, K)
     return -(q * logp).sum(-1)
 
 
@@ -220,25 +234,66 @@ class GatoModel(nn.Module):
             raise ValueError("logits='targets' needs batch['loss_mask']")
         return out
 
-    def project(self, h: torch.Tensor, w: torch.Tensor, a: int = 0, b: int | None = None) -> torch.Tensor:
+    def project(
+        self, h: torch.Tensor, w: torch.Tensor, a: int = 0, b: int | None = None, *, compact: bool = False
+    ) -> torch.Tensor:
         """Logits (..., b - a) of ids ``[a, b)`` from hidden states ``h`` (..., D) and the output layer ``w``.
+        Ids the output leaves out (``[config.text_vocab_size, 32000)``) are ``-inf``, or with ``compact`` absent:
+        the columns are then the ids kept, in order (:meth:`compact_ids` maps ids to them)."""
+        b = w.shape[0] if b is None else b
+        n = self.config.text_vocab_size or TEXT_VOCAB
+        lo, hi = max(a, n), min(b, TEXT_VOCAB)  # the left-out ids inside [a, b)
+        if lo >= hi:
+            return self._project(h, w, a, b)
+        parts = [self._project(h, w, r0, r1) for r0, r1 in ((a, lo), (hi, b)) if r0 < r1]
+        if not compact:
+            parts.insert(1 if a < lo else 0, h.new_full((*h.shape[:-1], hi - lo), -torch.inf))
+        if len(parts) == 1:
+            return parts[0]
+        dtype = torch.float32 if any(p.dtype == torch.float32 for p in parts) else parts[0].dtype
+        return torch.cat([p.to(dtype) for p in parts], -1)
+
+    def compact_ids(self, ids: torch.Tensor) -> torch.Tensor:
+        """Columns of ``ids`` in :meth:`project`'s ``compact`` logits over the whole vocabulary; an id the output
+        leaves out is refused (a text piece of a tokenizer larger than ``config.text_vocab_size``)."""
+        n = self.config.text_vocab_size
+        if not n or n >= TEXT_VOCAB:
+            return ids
+        dead = (ids >= n) & (ids < TEXT_VOCAB)
+        if bool(dead.any()):
+            raise ValueError(
+                f"target id {int(ids[dead][0])} is a text id the model's output leaves out "
+                f"(config.text_vocab_size={n}): the text tokenizer is larger than the one the model was trained with"
+            )
+        return torch.where(ids >= TEXT_VOCAB, ids - (TEXT_VOCAB - n), ids)
+
+    def expand_compact(self, logits: torch.Tensor) -> torch.Tensor:
+        """:meth:`project`'s ``compact`` logits over the whole vocabulary widened to id columns (``-inf`` for the
+        ids left out)."""
+        n = self.config.text_vocab_size
+        dead = logits.new_full((*logits.shape[:-1], TEXT_VOCAB - n), -torch.inf)
+        return torch.cat([logits[..., :n], dead, logits[..., n:]], -1)
+
+    def _project(self, h: torch.Tensor, w: torch.Tensor, a: int, b: int) -> torch.Tensor:
+        """Logits of ids ``[a, b)``, every one of them kept.
 
         With ``config.continuous_output_sigma`` (σ) the continuous bins' logits are not their rows' but
         ``(c mu - c^2 / 2) / σ^2`` with ``c`` the bin's centre and ``mu = h . u`` (learned ``u``): the log of a
         Gaussian of std σ centred at ``mu``, less a constant. Cross-entropy over the bins then pulls ``mu``
         towards the logged value as a regression would, where 1024 free rows each learn alone. Computed in
         float32: bf16 cannot resolve neighbouring bins' logits of magnitude ~1/σ^2."""
-        b = w.shape[0] if b is None else b
-        logits = F.linear(h, w[a:b])
         lo, hi = max(a, CONTINUOUS_OFFSET), min(b, CONTINUOUS_OFFSET + CONTINUOUS_BINS)
         if self.gauss_out is None or lo >= hi:
-            return logits
+            return F.linear(h, w[a:b])
         inv_var = 1.0 / self.config.continuous_output_sigma**2
         mu = (h.float() * self.gauss_out.weight[0].float()).sum(-1, keepdim=True)  # (..., 1), float32
         c = continuous_value(torch.arange(lo, hi, device=h.device))  # (K,)
-        logits = logits.float()
-        logits[..., lo - a : hi - a] = (mu * c - 0.5 * c * c) * inv_var
-        return logits
+        parts = [(mu * c - 0.5 * c * c) * inv_var]  # (..., K); the tied rows of these bins go unused
+        if a < lo:
+            parts.insert(0, F.linear(h, w[a:lo]).float())
+        if hi < b:
+            parts.append(F.linear(h, w[hi:b]).float())
+        return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
     def _loss(self, h, w, batch, out: GatoOutput, full: bool) -> None:
         """Eq. 2 of §2.3: cross-entropy of tokens[t+1] from position t where loss_mask[t+1], averaged over
@@ -246,19 +301,26 @@ class GatoModel(nn.Module):
         sel = batch["loss_mask"][:, 1:]  # (B, T-1): the next token is a target
         idx = sel.nonzero()  # (N, 2) (b, t) of the predicting position
         targets = batch["tokens"][:, 1:][sel]  # (N,)
+        cont_at = CONTINUOUS_OFFSET  # the continuous bins' first column
         if full:
             logits = out.logits[:, :-1][sel]  # (N, V)
-        else:
-            logits = self.project(h[:, :-1][sel], w)  # (N, V)
+            columns = targets
+        else:  # the ids the output leaves out cost nothing: their exp is 0 in the softmax
+            logits = self.project(h[:, :-1][sel], w, compact=True)  # (N, V'), V' <= V
+            columns = self.compact_ids(targets)
             out.logits = logits
-        token_loss = F.cross_entropy(logits.float(), targets, reduction="none")  # (N,)
+            if logits.shape[-1] != w.shape[0]:
+                cont_at -= w.shape[0] - logits.shape[-1]
+                out._expand = self.expand_compact
+        token_loss = F.cross_entropy(logits.float(), columns, reduction="none")  # (N,)
         sigma = self.config.continuous_label_sigma
         if sigma > 0 and "is_action" in batch:
             cont = (targets >= CONTINUOUS_OFFSET) & (targets < CONTINUOUS_OFFSET + CONTINUOUS_BINS)
             soft = batch["is_action"][:, 1:][sel] & cont
             if soft.any():
                 token_loss = token_loss.clone()
-                token_loss[soft] = _histogram_loss(logits[soft].float(), targets[soft] - CONTINUOUS_OFFSET, sigma)
+                bins = targets[soft] - CONTINUOUS_OFFSET
+                token_loss[soft] = _histogram_loss(logits[soft].float(), bins, sigma, cont_at)
         n = targets.numel()
         out.loss_sum = token_loss.sum()
         out.loss = out.loss_sum / max(n, 1)

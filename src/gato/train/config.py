@@ -14,23 +14,51 @@ from gato.model.configuration_gato import PAPER_PRESETS, PRESETS
 from gato.utils.config_cli import add_config_arguments, config_from_args, option
 from gato.utils.precision import PRECISIONS
 
-# Per-preset defaults: max_lr, warmup_steps, decay_steps (None = run length), global batch, seq_len, and whether
-# textual observations are targets
+# Per-preset defaults: max_lr, warmup_steps, decay_steps (None = run length), global batch, seq_len, whether
+# textual observations are targets, packing, and whether the output leaves out the text ids no tokenizer piece has
 _PAPER = dict(
-    warmup_steps=15_000, decay_steps=1_000_000, batch_size=512, seq_len=1024, obs_text_targets=True, pack=False
+    warmup_steps=15_000,
+    decay_steps=1_000_000,
+    batch_size=512,
+    seq_len=1024,
+    obs_text_targets=True,
+    pack=False,
+    live_vocab=False,
 )
 PRESET_DEFAULTS: dict[str, dict] = {
     "debug": dict(
-        lr=1e-3, warmup_steps=20, decay_steps=None, batch_size=4, seq_len=128, obs_text_targets=True, pack=False
+        lr=1e-3,
+        warmup_steps=20,
+        decay_steps=None,
+        batch_size=4,
+        seq_len=128,
+        obs_text_targets=True,
+        pack=False,
+        live_vocab=False,
     ),
     # textual observations are inputs only on the CPU presets: as targets they cut BabyAI GoToRedBall from 31.9
     # to 0.7 normalized; windows are packed with whole episodes (no padding; Pendulum -24.1 -> -11.6, DM Control
-    # cartpole-balance 14.2 -> 18.8) (bench/learnability.py, docs/design.md)
+    # cartpole-balance 14.2 -> 18.8) (bench/learnability.py, docs/design.md); the output covers only the text ids
+    # the tokenizer has (config.text_vocab_size: the step time is mostly the softmax over the vocabulary)
     "tiny": dict(
-        lr=1e-3, warmup_steps=100, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=True
+        lr=1e-3,
+        warmup_steps=100,
+        decay_steps=None,
+        batch_size=8,
+        seq_len=1024,
+        obs_text_targets=False,
+        pack=True,
+        live_vocab=True,
     ),
     "small": dict(
-        lr=6e-4, warmup_steps=200, decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=True
+        lr=6e-4,
+        warmup_steps=200,
+        decay_steps=None,
+        batch_size=8,
+        seq_len=1024,
+        obs_text_targets=False,
+        pack=True,
+        live_vocab=True,
     ),
     # Appendix D / table D.1: warm-up 15k steps from 1e-7, cosine decay by 10x over 1M steps, batch 512 x 1024
     "gato-79m": dict(lr=1e-4, **_PAPER),
@@ -157,6 +185,13 @@ class TrainConfig:
         "(gato.data.sampler) (default: preset)",
         negatable=True,
     )
+    live_vocab: bool | None = option(
+        None,
+        "the output leaves out the text ids past the text tokenizer's size (past the 1,024 discrete ids without "
+        "one): no logit, no softmax term (config.text_vocab_size); --no-live-vocab keeps all 32,000, the literal "
+        "reading (default: preset; a resumed run keeps its checkpoint's)",
+        negatable=True,
+    )
     schedule: str | None = option(
         None,
         "'steps': cosine over --decay-steps; 'time': the cosine's progress is the fraction of --max-minutes "
@@ -200,6 +235,7 @@ class TrainConfig:
             dropout=self.dropout if self.dropout is not None else (FINETUNE_DROPOUT if self.finetune else None),
             obs_text_targets=self.obs_text_targets if self.obs_text_targets is not None else d["obs_text_targets"],
             pack=self.pack if self.pack is not None else d["pack"],
+            live_vocab=self.live_vocab if self.live_vocab is not None else d["live_vocab"],
             schedule=self.schedule
             or ("time" if self.max_minutes > 0 and not self.finetune and self.preset not in PAPER_PRESETS else "steps"),
         )

@@ -21,6 +21,7 @@ import torch
 
 from gato.model.configuration_gato import PAPER_PRESETS, GatoConfig, get_preset
 from gato.model.modeling_gato import GatoModel
+from gato.tokenizers.constants import DISCRETE_VOCAB, TEXT_VOCAB
 from gato.train import checkpoint as ckpt_io
 from gato.train.config import TrainConfig
 from gato.train.distributed import DistInfo, all_reduce_sum, cleanup, init_distributed, unwrap, wrap_model
@@ -89,6 +90,16 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
     return base.replace(**changes) if changes else base
 
 
+def _text_vocab_size(cfg: TrainConfig, base: GatoConfig, tokenizer) -> int:
+    """``config.text_vocab_size`` of a new run: 0 (all text ids) unless ``--live-vocab``, else the tokenizer's
+    size (at least the 1,024 ids discrete values share), and never narrower than an ``--init-from`` checkpoint's
+    (whose embedding table holds every row, so widening it is free)."""
+    if not cfg.live_vocab or base.text_vocab_size == 0 and cfg.init_from:
+        return 0
+    need = max(DISCRETE_VOCAB, tokenizer.vocab_size if tokenizer is not None else 0, base.text_vocab_size)
+    return 0 if need >= TEXT_VOCAB else need
+
+
 def _load_tokenizer(cfg: TrainConfig, resume_dir: Path | None):
     from gato.tokenizers.text import MODEL_FILE, TextTokenizer
 
@@ -134,15 +145,15 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
         raise ValueError(f"batch size {cfg.batch_size} is not divisible by world size {info.world_size}")
     per_rank = cfg.batch_size // info.world_size
 
+    if sampler is None:  # before the model: the text tokenizer (the sampler's, when it trains one) sizes the output
+        sampler = build_sampler(cfg, info, _load_tokenizer(cfg, resume_dir))
+    tokenizer = getattr(sampler, "text_tokenizer", None)
+    if resume_dir is None:
+        mc = mc.replace(text_vocab_size=_text_vocab_size(cfg, base, tokenizer))
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     if cfg.init_from and resume_dir is None:
-        model = GatoModel.from_pretrained(
-            cfg.init_from,
-            **{
-                k: getattr(mc, k)
-                for k in ("dropout", "stochastic_depth", "zero_action_inputs", "continuous_label_sigma")
-            },
-        )
+        keys = ("dropout", "stochastic_depth", "zero_action_inputs", "continuous_label_sigma", "text_vocab_size")
+        model = GatoModel.from_pretrained(cfg.init_from, **{k: getattr(mc, k) for k in keys})
     else:
         model = GatoModel(mc)
     model.to(info.device)
@@ -150,9 +161,6 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
         for block in model.blocks:
             block.compile(dynamic=False)
     torch.manual_seed(cfg.seed + 1 + info.rank)  # dropout / stochastic depth draws differ per rank
-    if sampler is None:
-        sampler = build_sampler(cfg, info, _load_tokenizer(cfg, resume_dir))
-    tokenizer = getattr(sampler, "text_tokenizer", None)
     domains = list(getattr(sampler, "domains", []) or [])
 
     wrapped = wrap_model(model, info, fsdp=mc.name in PAPER_PRESETS)
