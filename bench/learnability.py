@@ -83,12 +83,15 @@ def arm_overrides(arm: str) -> dict:
 
 
 def preset_digest(preset: str = "tiny") -> str:
-    """8 hex digits of ``preset``'s config: the run directory of the 'preset' arm changes with it."""
+    """8 hex digits of ``preset``'s model config and training defaults: the run directory of the 'preset' arm
+    changes with either."""
     import hashlib
 
     from gato.model import get_preset
+    from gato.train.config import PRESET_DEFAULTS
 
-    return hashlib.sha1(json.dumps(get_preset(preset).to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+    key = {**get_preset(preset).to_dict(), "train_defaults": PRESET_DEFAULTS.get(preset, {})}
+    return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:8]
 
 
 def collect(task_id: str, data: Path, episodes: int) -> Path:

@@ -158,6 +158,12 @@ def main() -> None:
         t0 = time.perf_counter()
         runs["gato_compiled"](batches[0])  # the compilation, outside the timed steps
         compile_s = time.perf_counter() - t0
+        if args.live_vocab:  # both: what gato train --compile runs on a CPU preset
+            live_compiled = copy.deepcopy(live)
+            for block in live_compiled.blocks:
+                block.compile(dynamic=False)
+            runs["gato_live_vocab_compiled"] = step(live_compiled, lambda m, b: m(b).loss)
+            runs["gato_live_vocab_compiled"](batches[0])
     times = measure(runs, batches, args.seconds)
     gato_s, plain_s = float(np.median(times["gato"])), float(np.median(times["plain"]))
     tokens = args.batch_size * args.seq_len
@@ -197,6 +203,18 @@ def main() -> None:
                 "gato_compiled_tokens_per_s": round(tokens / float(np.median(times["gato_compiled"])), 1),
                 "compile_speedup": round(gato_s / float(np.median(times["gato_compiled"])), 3),
                 "compile_seconds": round(compile_s, 1),
+                **(
+                    {
+                        "gato_live_vocab_compiled_tokens_per_s": round(
+                            tokens / float(np.median(times["gato_live_vocab_compiled"])), 1
+                        ),
+                        "live_vocab_compiled_speedup": round(
+                            gato_s / float(np.median(times["gato_live_vocab_compiled"])), 3
+                        ),
+                    }
+                    if args.live_vocab
+                    else {}
+                ),
             }
             if args.compile
             else {}
@@ -224,6 +242,12 @@ def main() -> None:
             f"{result['compile_speedup']:.2f}x eager "
             f"(compilation {compile_s:.0f} s, once per process)"
         )
+        if args.live_vocab:
+            print(
+                f"compiled blocks and {args.live_vocab:,} text ids: "
+                f"{result['gato_live_vocab_compiled_tokens_per_s']:.0f} tok/s, "
+                f"{result['live_vocab_compiled_speedup']:.2f}x eager over all 32,000"
+            )
     print(json.dumps(result))
 
 

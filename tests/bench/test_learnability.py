@@ -77,6 +77,12 @@ def test_preset_runs_are_cached_per_preset_config(monkeypatch):
     tiny = configuration_gato.PRESETS["tiny"]
     monkeypatch.setitem(configuration_gato.PRESETS, "tiny", tiny.replace(continuous_output_sigma=0.0))
     assert lb.preset_digest() != digest  # a run under an earlier preset is not reused as 'preset'
+    monkeypatch.setitem(configuration_gato.PRESETS, "tiny", tiny)
+    from gato.train import config as train_config
+
+    assert lb.preset_digest() == digest
+    monkeypatch.setitem(train_config.PRESET_DEFAULTS, "tiny", {**train_config.PRESET_DEFAULTS["tiny"], "lr": 3e-3})
+    assert lb.preset_digest() != digest  # and so is a change of the preset's training defaults
 
 
 def test_a_finished_run_is_reused_only_under_the_config_it_trained(tmp_path):

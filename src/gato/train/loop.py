@@ -163,10 +163,19 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     torch.manual_seed(cfg.seed + 1 + info.rank)  # dropout / stochastic depth draws differ per rank
     domains = list(getattr(sampler, "domains", []) or [])
 
-    wrapped = wrap_model(model, info, fsdp=mc.name in PAPER_PRESETS)
+    fsdp = mc.name in PAPER_PRESETS
+    wrapped = wrap_model(model, info, fsdp=fsdp)
     betas = (cfg.beta1, cfg.beta2)
+    # the fused kernel takes plain tensors: not FSDP's sharded DTensors
+    sharded = fsdp and info.distributed and info.device.type == "cuda"
     opt = build_optimizer(
-        wrapped, finetune=cfg.finetune, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=betas, eps=cfg.eps
+        wrapped,
+        finetune=cfg.finetune,
+        lr=cfg.lr,
+        weight_decay=cfg.weight_decay,
+        betas=betas,
+        eps=cfg.eps,
+        fused=info.device.type in ("cpu", "cuda") and not sharded,
     )
     start, prior_s, warm_end_s = 0, 0.0, None
     if resume_dir is not None:

@@ -35,12 +35,22 @@ def param_groups(model: nn.Module, weight_decay: float) -> list[dict]:
 
 
 def build_optimizer(
-    model: nn.Module, *, finetune: bool, lr: float, weight_decay: float, betas=(0.9, 0.95), eps: float = 1e-8
+    model: nn.Module,
+    *,
+    finetune: bool,
+    lr: float,
+    weight_decay: float,
+    betas=(0.9, 0.95),
+    eps: float = 1e-8,
+    fused: bool = False,
 ) -> torch.optim.Optimizer:
-    """AdamW for pretraining (appendix D), plain Adam for fine-tuning (appendix E)."""
+    """AdamW for pretraining (appendix D), plain Adam for fine-tuning (appendix E). ``fused``: one kernel over
+    every parameter instead of a loop of small ops per tensor (tiny's step on 2 CPU cores: 27 ms -> 5 ms; the
+    same update up to rounding), for plain tensors on CPU or CUDA."""
+    kw = {"fused": True} if fused else {}
     if finetune:
-        return torch.optim.Adam(model.parameters(), lr=lr, betas=betas, eps=eps)
-    return torch.optim.AdamW(param_groups(model, weight_decay), lr=lr, betas=betas, eps=eps)
+        return torch.optim.Adam(model.parameters(), lr=lr, betas=betas, eps=eps, **kw)
+    return torch.optim.AdamW(param_groups(model, weight_decay), lr=lr, betas=betas, eps=eps, **kw)
 
 
 def lr_at(
