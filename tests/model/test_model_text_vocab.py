@@ -76,22 +76,6 @@ def test_a_target_the_output_leaves_out_is_refused_by_name():
         live(batch)
 
 
-def test_kv_cache_equals_recompute_with_a_narrowed_output():
-    from test_model_kv_cache import columns
-
-    _, live = _pair(value_embedding=True, continuous_output_sigma=0.1)
-    batch = _batch(train=False, t=40)
-    t = batch["tokens"].shape[1]
-    with torch.no_grad():
-        full = live(batch, logits="all").logits
-        cache = live.new_cache(batch_size=3, max_len=t)
-        pre = live(columns(batch, 0, 20), cache=cache, logits="all").logits
-        torch.testing.assert_close(pre, full[:, :20], atol=1e-5, rtol=1e-5)
-        for i in range(20, t):
-            step = live(columns(batch, i, i + 1), cache=cache, logits="last").logits
-            torch.testing.assert_close(step, full[:, i], atol=1e-5, rtol=1e-5)
-
-
 def test_bad_sizes_are_refused_and_old_configs_load_with_all_ids(tmp_path):
     for bad in (-1, 5, DISCRETE_VOCAB - 1, TEXT_VOCAB + 1, 2.5):
         with pytest.raises(ValueError, match="text_vocab_size"):

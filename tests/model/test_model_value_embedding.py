@@ -68,6 +68,7 @@ def test_kind_embedding_separates_text_from_discrete_values_with_the_same_id():
         dict(kind_embedding=True, value_embedding=True, value_output=True),
         dict(value_embedding=True, observation_lookup=False),
         dict(value_embedding=True, continuous_output_sigma=0.1),
+        dict(value_embedding=True, continuous_output_sigma=0.1, text_vocab_size=1500),  # text ids < 300 here
     ],
 )
 def test_kv_cache_equals_recompute_with_the_additions(kw):

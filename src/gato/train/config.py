@@ -25,6 +25,7 @@ _PAPER = dict(
     pack=False,
     live_vocab=False,
 )
+_CPU = dict(decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=True, live_vocab=True)
 PRESET_DEFAULTS: dict[str, dict] = {
     "debug": dict(
         lr=1e-3,
@@ -40,26 +41,8 @@ PRESET_DEFAULTS: dict[str, dict] = {
     # to 0.7 normalized; windows are packed with whole episodes (no padding; Pendulum -24.1 -> -11.6, DM Control
     # cartpole-balance 14.2 -> 18.8) (bench/learnability.py, docs/design.md); the output covers only the text ids
     # the tokenizer has (config.text_vocab_size: the step time is mostly the softmax over the vocabulary)
-    "tiny": dict(
-        lr=1e-3,
-        warmup_steps=100,
-        decay_steps=None,
-        batch_size=8,
-        seq_len=1024,
-        obs_text_targets=False,
-        pack=True,
-        live_vocab=True,
-    ),
-    "small": dict(
-        lr=6e-4,
-        warmup_steps=200,
-        decay_steps=None,
-        batch_size=8,
-        seq_len=1024,
-        obs_text_targets=False,
-        pack=True,
-        live_vocab=True,
-    ),
+    "tiny": dict(lr=1e-3, warmup_steps=100, **_CPU),
+    "small": dict(lr=6e-4, warmup_steps=200, **_CPU),
     # Appendix D / table D.1: warm-up 15k steps from 1e-7, cosine decay by 10x over 1M steps, batch 512 x 1024
     "gato-79m": dict(lr=1e-4, **_PAPER),
     "gato-364m": dict(lr=2e-4, **_PAPER),
