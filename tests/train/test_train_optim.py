@@ -78,3 +78,10 @@ def test_loss_stats_per_kind_and_domain_match_brute_force():
         assert got[f"loss/domain/{name}"] == pytest.approx(out.token_loss[sel].mean().item(), rel=1e-6)
     assert stats.reduce(DistInfo()) == {}  # reset after reduce
     assert math.isfinite(got["loss"])
+
+
+def test_plain_cpu_parameters_get_the_fused_kernel_for_both_optimizers():
+    model = GatoModel(get_preset("debug"))
+    for finetune in (False, True):
+        opt = build_optimizer(model, finetune=finetune, lr=1e-3, weight_decay=0.1)
+        assert all(g["fused"] for g in opt.param_groups)

@@ -94,7 +94,7 @@ def _text_vocab_size(cfg: TrainConfig, base: GatoConfig, tokenizer) -> int:
     """``config.text_vocab_size`` of a new run: 0 (all text ids) unless ``--live-vocab``, else the tokenizer's
     size (at least the 1,024 ids discrete values share), and never narrower than an ``--init-from`` checkpoint's
     (whose embedding table holds every row, so widening it is free)."""
-    if not cfg.live_vocab or base.text_vocab_size == 0 and cfg.init_from:
+    if not cfg.live_vocab or (cfg.init_from and base.text_vocab_size == 0):
         return 0
     need = max(DISCRETE_VOCAB, tokenizer.vocab_size if tokenizer is not None else 0, base.text_vocab_size)
     return 0 if need >= TEXT_VOCAB else need
@@ -163,19 +163,10 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     torch.manual_seed(cfg.seed + 1 + info.rank)  # dropout / stochastic depth draws differ per rank
     domains = list(getattr(sampler, "domains", []) or [])
 
-    fsdp = mc.name in PAPER_PRESETS
-    wrapped = wrap_model(model, info, fsdp=fsdp)
+    wrapped = wrap_model(model, info, fsdp=mc.name in PAPER_PRESETS)
     betas = (cfg.beta1, cfg.beta2)
-    # the fused kernel takes plain tensors: not FSDP's sharded DTensors
-    sharded = fsdp and info.distributed and info.device.type == "cuda"
     opt = build_optimizer(
-        wrapped,
-        finetune=cfg.finetune,
-        lr=cfg.lr,
-        weight_decay=cfg.weight_decay,
-        betas=betas,
-        eps=cfg.eps,
-        fused=info.device.type in ("cpu", "cuda") and not sharded,
+        wrapped, finetune=cfg.finetune, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=betas, eps=cfg.eps
     )
     start, prior_s, warm_end_s = 0, 0.0, None
     if resume_dir is not None:

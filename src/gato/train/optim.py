@@ -42,12 +42,12 @@ def build_optimizer(
     weight_decay: float,
     betas=(0.9, 0.95),
     eps: float = 1e-8,
-    fused: bool = False,
 ) -> torch.optim.Optimizer:
-    """AdamW for pretraining (appendix D), plain Adam for fine-tuning (appendix E). ``fused``: one kernel over
-    every parameter instead of a loop of small ops per tensor (tiny's step on 2 CPU cores: 27 ms -> 5 ms; the
-    same update up to rounding), for plain tensors on CPU or CUDA."""
-    kw = {"fused": True} if fused else {}
+    """AdamW for pretraining (appendix D), plain Adam for fine-tuning (appendix E). Where every parameter is a
+    plain tensor on CPU or CUDA (not FSDP's sharded DTensors) they run fused: one kernel over every parameter
+    instead of a loop of small ops per tensor (tiny's step on 2 CPU cores: 27 ms -> 5 ms; the same update up to
+    rounding)."""
+    kw = {"fused": True} if _fusable(model) else {}
     if finetune:
         return torch.optim.Adam(model.parameters(), lr=lr, betas=betas, eps=eps, **kw)
     return torch.optim.AdamW(param_groups(model, weight_decay), lr=lr, betas=betas, eps=eps, **kw)
@@ -88,3 +88,9 @@ def lr_at_fraction(fraction: float, *, max_lr: float, min_lr_ratio: float, const
 def set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
     for group in optimizer.param_groups:
         group["lr"] = lr
+
+
+def _fusable(model: nn.Module) -> bool:
+    from torch.distributed.tensor import DTensor
+
+    return all(p.device.type in ("cpu", "cuda") and not isinstance(p, DTensor) for p in model.parameters())
