@@ -189,36 +189,21 @@ def main() -> None:
         f"{precision}_matmul_peak_gflops": round(peak, 1),
         "mfu": round(mfu, 4),
         "timed_steps": len(times["gato"]),
-        **(
-            {
-                "live_vocab_text_ids": args.live_vocab,
-                "gato_live_vocab_tokens_per_s": round(tokens / float(np.median(times["gato_live_vocab"])), 1),
-                "live_vocab_speedup": round(gato_s / float(np.median(times["gato_live_vocab"])), 3),
-            }
-            if args.live_vocab
-            else {}
-        ),
-        **(
-            {
-                "gato_compiled_tokens_per_s": round(tokens / float(np.median(times["gato_compiled"])), 1),
-                "compile_speedup": round(gato_s / float(np.median(times["gato_compiled"])), 3),
-                "compile_seconds": round(compile_s, 1),
-                **(
-                    {
-                        "gato_live_vocab_compiled_tokens_per_s": round(
-                            tokens / float(np.median(times["gato_live_vocab_compiled"])), 1
-                        ),
-                        "live_vocab_compiled_speedup": round(
-                            gato_s / float(np.median(times["gato_live_vocab_compiled"])), 3
-                        ),
-                    }
-                    if args.live_vocab
-                    else {}
-                ),
-            }
-            if args.compile
-            else {}
-        ),
+    }
+
+    def rate(run: str, ratio: str) -> dict:  # tokens/s of a timed run and its speedup over eager gato
+        run_s = float(np.median(times[run]))
+        return {f"{run}_tokens_per_s": round(tokens / run_s, 1), ratio: round(gato_s / run_s, 3)}
+
+    if args.live_vocab:
+        result["live_vocab_text_ids"] = args.live_vocab
+        result.update(rate("gato_live_vocab", "live_vocab_speedup"))
+    if args.compile:
+        result.update(rate("gato_compiled", "compile_speedup"))
+        result["compile_seconds"] = round(compile_s, 1)
+        if args.live_vocab:
+            result.update(rate("gato_live_vocab_compiled", "live_vocab_compiled_speedup"))
+    result |= {
         "step_seconds": {k: [round(x, 3) for x in v] for k, v in times.items()},
         "machine": machine_info(),
     }
