@@ -45,8 +45,7 @@ def build_optimizer(
 ) -> torch.optim.Optimizer:
     """AdamW for pretraining (appendix D), plain Adam for fine-tuning (appendix E). Where every parameter is a
     plain tensor on CPU or CUDA (not FSDP's sharded DTensors) they run fused: one kernel over every parameter
-    instead of a loop of small ops per tensor (tiny's step on 2 CPU cores: 27 ms -> 5 ms; the same update up to
-    rounding)."""
+    instead of a loop of small ops per tensor (the same update up to rounding)."""
     kw = {"fused": True} if _fusable(model) else {}
     if finetune:
         return torch.optim.Adam(model.parameters(), lr=lr, betas=betas, eps=eps, **kw)
