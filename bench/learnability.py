@@ -14,7 +14,9 @@ Arms (``--arms``): comma-separated subsets of ``ve`` (value embedding), ``vo`` (
 for continuous observations); ``base`` is the paper's
 literal reading (none of them); ``preset`` is the preset's defaults. Each arm of each task is a separate run in
 ``--work/runs``; a finished run or evaluation is reused when the bench is run again, so an interrupted bench
-continues. ``--decodes`` evaluates each run with several greedy decodes of continuous actions.
+continues. ``--decodes`` evaluates each run with several greedy decodes of continuous actions. ``--noise P`` trains
+on demonstrations collected with ``gato collect --noise P`` (noise injection) and scores them against the clean
+data's references.
 
     python bench/learnability.py --tasks control/CartPole-v1 metaworld/reach-v3 --arms preset,base --minutes 3
 
@@ -94,11 +96,11 @@ def preset_digest(preset: str = "tiny") -> str:
     return hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:8]
 
 
-def collect(task_id: str, data: Path, episodes: int) -> Path:
+def collect(task_id: str, data: Path, episodes: int, noise: float = 0.0) -> Path:
     from gato.data.collect import collect_task
     from gato.data.store import task_dir_name
 
-    collect_task(task_id, data, episodes=episodes, seed=0, workers=1, progress=False)
+    collect_task(task_id, data, episodes=episodes, seed=0, workers=1, progress=False, noise=noise)
     return data / task_dir_name(task_id)
 
 
@@ -336,11 +338,21 @@ def main(argv=None) -> dict:
         help="comma-separated greedy decodes of continuous actions to evaluate (mode, median: gato eval's default, "
         "mean)",
     )
+    ap.add_argument(
+        "--noise",
+        type=float,
+        default=0.0,
+        help="train on demonstrations collected with gato collect --noise P (noise injection; data in "
+        "--work/data-noiseP, runs suffixed __nP, arms labelled +nP); evaluation prompts and normalization stay the "
+        "clean data's, so arms with and without noise are scored alike",
+    )
     ap.add_argument("--no-nn", action="store_true", help="skip the 1-nearest-neighbour floor")
     ap.add_argument("--report", action="store_true", help="only print the table of every finished run in --work")
     args = ap.parse_args(argv)
     if args.minutes <= 0 or args.episodes < 1:
         ap.error("--minutes must be > 0 and --episodes >= 1")
+    if not 0.0 <= args.noise < 1.0:
+        ap.error(f"--noise {args.noise}: a probability in [0, 1)")
     tasks = [t for p in args.tasks for t in (fnmatch.filter(TASKS, p) or [p])]
     arms = [a.strip() for a in args.arms.split(",") if a.strip()]
     for a in arms:
@@ -360,8 +372,11 @@ def main(argv=None) -> dict:
     for tid in tasks:
         n_eps, cap = TASKS.get(tid, (50, None))
         task_dir = collect(tid, data, n_eps)
+        noisy = f"__n{args.noise:g}" if args.noise else ""
+        if args.noise:
+            task_dir = collect(tid, work / f"data-noise{args.noise:g}", n_eps, args.noise)
         floor = None
-        nn_path = work / "nn" / f"{task_dir.name}.json"
+        nn_path = work / "nn" / f"{task_dir.name}{noisy}.json"
         # the decode of a continuous action is moot for a task without one: evaluated once, unlabelled
         task_decodes = decodes if continuous_actions(tid) else ["mode"]
         for arm in arms:
@@ -370,6 +385,7 @@ def main(argv=None) -> dict:
             shape += f"__lr{args.lr:g}" if args.lr else ""
             shape += "__compiled" if args.compile else ""
             shape += f"__{args.preset}" if args.preset != "tiny" else ""
+            shape += noisy
             # 'preset' names what the preset is now: a run cached under an earlier preset is not reused
             name = f"preset-{preset_digest(args.preset)}" if arm == "preset" else arm
             run = work / "runs" / f"{task_dir.name}__{name}__{args.minutes:g}m{shape}"
@@ -390,7 +406,7 @@ def main(argv=None) -> dict:
                 ev_dir = run / ("eval" if decode == "mode" else f"eval__{decode}")
                 ev = evaluate_arm(run, data, tid, ev_dir, args.episodes, args.seed, cap, args.precision, decode)
                 floor = floor_of(floor, nn_path, tid, task_dir, ev, args, cap)
-                label = arm if decode == "mode" else f"{arm}@{decode}"
+                label = (arm + (f"+n{args.noise:g}" if args.noise else "")) + ("" if decode == "mode" else f"@{decode}")
                 row = {
                     "task": tid,
                     "arm": label,

@@ -144,3 +144,21 @@ def test_cli_exit_code_for_zero_episodes(toy_provider, tmp_path, capsys):
     assert cmd.run(parser.parse_args(["toy/noexpert", *args])) == 1  # named explicitly: an error
     assert "no episodes" in capsys.readouterr().err
     assert cmd.run(parser.parse_args(["toy/noexp*", "toy/cartpole", *args])) == 0  # skipped by a glob: fine
+
+
+def test_noisy_collection_takes_the_expert_return_from_clean_episodes(toy_provider, tmp_path):
+    collect(["toy/cartpole"], tmp_path, episodes=3, random_episodes=2, progress=False, noise=0.3)
+    card = read_card(tmp_path / "toy__cartpole")
+    ref = card["expert_reference"]
+    assert card["collector"]["noise"] == 0.3 and ref["episodes"] == 2
+    assert card["expert_return"] == pytest.approx(np.mean(ref["returns"]))
+    clean = collect(["toy/cartpole"], tmp_path / "clean", episodes=3, random_episodes=2, progress=False)[0]
+    stored = load_episodes(tmp_path / "toy__cartpole", apply_filter=False).episodes
+    again = load_episodes(tmp_path / "clean" / "toy__cartpole", apply_filter=False).episodes
+    assert [e.seed for e in stored] == [e.seed for e in again]  # same initial states, other executed actions
+    assert any(not np.array_equal(a.observations[""], b.observations[""]) for a, b in zip(stored, again))
+    assert "expert_reference" not in read_card(tmp_path / "clean" / "toy__cartpole") and clean.expert_return
+    with pytest.raises(ValueError, match="--noise 0.3"):
+        collect(["toy/cartpole"], tmp_path, episodes=4, random_episodes=2, progress=False)
+    with pytest.raises(ValueError, match="random_episodes >= 1"):
+        collect(["toy/cartpole"], tmp_path / "none", episodes=1, random_episodes=0, progress=False, noise=0.1)

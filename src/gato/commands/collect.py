@@ -35,6 +35,12 @@ class CollectConfig:
         "how the 80% expert-return threshold treats negative returns (gato.data.filter)",
         choices=["paper", "random-shifted"],
     )
+    noise: float = option(
+        0.0,
+        "noise injection (DART): probability that a step executes a random action while the stored action stays "
+        "the expert's, so the data shows how the expert recovers; the card's expert return then comes from "
+        "--random-episodes clean expert episodes (gato.envs.rollout.ActionNoise)",
+    )
     no_progress: bool = option(False, "no tqdm progress bars")
     json: bool = option(False, "print the summaries as JSON after the table")
 
@@ -47,6 +53,13 @@ class CollectConfig:
                 ("--workers", self.workers, self.workers >= 1, ">= 1"),
                 ("--random-episodes", self.random_episodes, self.random_episodes >= 0, ">= 0"),
                 ("--shard-episodes", self.shard_episodes, self.shard_episodes >= 1, ">= 1"),
+                ("--noise", self.noise, 0.0 <= self.noise < 1.0, "in [0, 1)"),
+                (
+                    "--random-episodes",
+                    self.random_episodes,
+                    not self.noise or self.random_episodes >= 1,
+                    ">= 1 with --noise (its clean expert episodes give the card's expert return)",
+                ),
             ]
         )
 
@@ -76,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
             shard_episodes=cfg.shard_episodes,
             filter_mode=cfg.filter_mode,
             progress=not cfg.no_progress,
+            noise=cfg.noise,
         )
     except KeyboardInterrupt:
         print("interrupted: finished episodes were flushed; rerun the same command to resume", file=sys.stderr)

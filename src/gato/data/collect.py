@@ -10,7 +10,11 @@ error; either way collection goes on. After ``MAX_CONSECUTIVE_FAILURES`` failure
 abandoned (an expert that never works).
 
 The random-policy return over ``random_episodes`` episodes (not stored; run first, since the §3.1 filter
-uses it for negative expert returns) and the §3.1 expert return go into ``card.json``. The card is rewritten
+uses it for negative expert returns) and the §3.1 expert return go into ``card.json``. With ``noise`` > 0
+(noise injection, :class:`gato.envs.rollout.ActionNoise`) the stored episodes execute random actions at that
+rate and keep the expert's as labels; their returns are not the expert's, so the card's ``expert_return`` (the
+normalization's, §4.1) then comes from as many unperturbed expert episodes, not stored, on the random
+episodes' seeds (``card["expert_reference"]``). The card is rewritten
 after every shard, so a killed run leaves a loadable directory.
 """
 
@@ -99,6 +103,7 @@ def collect_task(
     shard_bytes: int = SHARD_BYTES,
     filter_mode: str = "paper",
     progress: bool = True,
+    noise: float = 0.0,
 ) -> TaskSummary:
     """Collect ``task_id`` into ``out_dir/<task dir>`` until ``episodes`` are stored; see the module docstring."""
     from tqdm import tqdm
@@ -108,6 +113,12 @@ def collect_task(
 
     if episodes < 0 or random_episodes < 0:
         raise ValueError(f"episodes={episodes} and random_episodes={random_episodes} must be >= 0")
+    if not 0.0 <= noise < 1.0:
+        raise ValueError(f"noise={noise} must be in [0, 1): the probability that a step's action is random")
+    if noise and random_episodes < 1:
+        raise ValueError(
+            "noise > 0 needs random_episodes >= 1: as many clean expert episodes give the card's expert return"
+        )
     task = registry.get_task(task_id)
     summary = TaskSummary(task_id)
     if task.make_expert is None:
@@ -136,6 +147,9 @@ def collect_task(
     old_seed = writer.card_extra.get("seeds", {}).get("base")
     if old_seed is not None and old_seed != seed:
         raise ValueError(f"{task_dir} was collected with --seed {old_seed}; rerun with it or use a new --out")
+    old_noise = float(writer.card_extra.get("collector", {}).get("noise", 0.0))
+    if writer.num_stored and old_noise != noise:
+        raise ValueError(f"{task_dir} was collected with --noise {old_noise}; rerun with it or use a new --out")
     start, wall_before = time.monotonic(), float(writer.card_extra.get("wall_time_s", 0.0))
     writer.card_extra.update(
         collector={
@@ -146,6 +160,7 @@ def collect_task(
             "episode_timeout_s": task.episode_timeout_s,
             "workers": pool.num_workers if pool else workers,
             "start_method": "spawn",
+            "noise": noise,
         },
         seeds={
             "base": seed,
@@ -164,7 +179,7 @@ def collect_task(
             return None
         while state["next"] in writer.done or state["next"] in failed or state["next"] in inflight:
             state["next"] += 1
-        job = Job("expert", state["next"], seed + state["next"])
+        job = Job("expert", state["next"], seed + state["next"], noise)
         inflight.add(job.index)
         return job
 
@@ -216,6 +231,26 @@ def collect_task(
                     "returns": r.tolist(),
                     "policy": "env.action_space.sample()",
                 }
+        ref = writer.card_extra.get("expert_reference") or {}
+        if noise and ref.get("episodes") != random_episodes:
+            returns = {}
+            refs = iter([Job("expert", j, seed + RANDOM_SEED_OFFSET + j) for j in range(random_episodes)])
+            pool.run(
+                task,
+                lambda: next(refs, None),
+                lambda j, ep: returns.__setitem__(j.index, ep.episode_return),
+                lambda j, *why: on_fail(Job("expert_reference", j.index, j.seed), *why),
+            )
+            if returns:
+                r = np.asarray([returns[k] for k in sorted(returns)])
+                writer.card_extra["expert_reference"] = {
+                    "episodes": len(r),
+                    "mean": float(r.mean()),
+                    "std": float(r.std()),
+                    "returns": r.tolist(),
+                    "policy": "the expert without noise, on the random episodes' seeds (not stored)",
+                }
+
         t0 = time.monotonic()
         pool.run(task, next_expert, on_done, on_fail)
         writer.flush()

@@ -255,7 +255,9 @@ class EpisodeWriter:
                 if old.get(key) != space_to_json(space):
                     raise ValueError(f"{self.dir}: stored {key} differs from the task's; use a new --out directory")
             self.card_extra = {
-                k: old[k] for k in ("collector", "seeds", "random", "failures", "wall_time_s", "source") if k in old
+                k: old[k]
+                for k in ("collector", "seeds", "random", "expert_reference", "failures", "wall_time_s", "source")
+                if k in old
             }
         for path in shard_paths(self.dir):
             try:
@@ -315,6 +317,7 @@ class EpisodeWriter:
         rets = np.asarray([self._summary[i][0] for i in idx], np.float64)
         succ = [self._summary[i][2] for i in idx if self._summary[i][2] is not None]
         rnd = self.card_extra.get("random") or {}
+        ref = self.card_extra.get("expert_reference") or {}  # noise-injected episodes: the clean expert's return
         info = None
         if len(rets):
             info = flt.filter_info(
@@ -334,7 +337,7 @@ class EpisodeWriter:
             "mean_return": float(rets.mean()) if len(rets) else None,
             "std_return": float(rets.std()) if len(rets) else None,
             "success_rate": float(np.mean(succ)) if succ else None,
-            "expert_return": info["expert_return"] if info else None,
+            "expert_return": ref["mean"] if "mean" in ref else info["expert_return"] if info else None,
             "random_return": rnd.get("mean"),
             "filter": info,
             "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

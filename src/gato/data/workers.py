@@ -31,6 +31,7 @@ class Job:
     policy: str  # "expert" | "random"
     index: int
     seed: int
+    noise: float = 0.0  # expert only: probability of a random executed action (gato.envs.rollout.ActionNoise)
 
 
 def _stack(values: list, space):
@@ -71,7 +72,7 @@ def to_episode(env, rec: EpisodeRecord, index: int):
 def run_episode(task, env, job: Job):
     """One episode of ``job.policy`` on ``env`` from ``job.seed`` (:func:`~gato.envs.rollout.play_episode`,
     at most ``task.max_episode_steps`` steps); returns its :class:`~gato.data.store.Episode`."""
-    return to_episode(env, play_episode(task, env, job.seed, job.policy, record=True), job.index)
+    return to_episode(env, play_episode(task, env, job.seed, job.policy, record=True, noise=job.noise), job.index)
 
 
 class _CollectionGroup(EnvGroup):

@@ -198,17 +198,25 @@ class BabyAIBotExpert:
 
     def __init__(self) -> None:
         self.bot = None
+        self._taken = None
 
     def reset(self, env: gym.Env, obs: Any, info: dict) -> None:
         if BabyAIBotExpert._bot_class is None:
             BabyAIBotExpert._bot_class = _guarded_bot_class()
         self.bot = BabyAIBotExpert._bot_class(env.unwrapped)
+        self._taken = None
+
+    def executed(self, action: Any) -> None:
+        """The env executed ``action`` instead of the last suggestion (noise injection, ``gato collect --noise``)."""
+        self._taken = int(action)
 
     def act(self, obs: Any) -> int:
         if self.bot is None:
             raise RuntimeError("BabyAIBotExpert.act() called before reset(env, obs, info)")
-        # replan() assumes its previous suggestion was executed, which holds when the bot drives the env.
-        return int(self.bot.replan())
+        # replan(None) assumes the previous suggestion was executed; replan(a) replans after another action a
+        # (e.g. plans to undo a pickup the bot did not ask for)
+        taken, self._taken = self._taken, None
+        return int(self.bot.replan(taken))
 
 
 def max_steps_bound(env_id: str) -> int:

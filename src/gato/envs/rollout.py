@@ -29,6 +29,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numpy as np
+
 
 def reset_episode(env, seed: int) -> tuple[Any, dict]:
     """Start the episode of seed ``seed`` on ``env`` (the module's seeding rule); returns ``(obs, info)``."""
@@ -104,6 +106,7 @@ def play_episodes(
     max_steps: int | None = None,
     record: bool = False,
     on_end: Callable[[int, EpisodeRecord], None] | None = None,
+    noise: float = 0.0,
 ) -> list[EpisodeRecord]:
     """Play episode ``seeds[i]`` on ``envs[i]`` for every ``i``, in lockstep, at most :func:`step_cap` steps.
 
@@ -111,18 +114,24 @@ def play_episodes(
     ``"random"`` (each env's seeded ``action_space.sample()``) or a :class:`BatchExpert`, called once per step
     for the episodes still running. ``record`` keeps the transitions; ``on_end(i, record)`` sees each episode
     end. Each episode's actions depend on its own seed only, so the records do not depend on ``len(envs)``.
+
+    ``noise`` (``"expert"`` only; see :class:`ActionNoise`): the probability that a step executes a random
+    action instead of the expert's, while the record keeps the expert's action as the step's label.
     """
     if isinstance(policy, str) and policy not in ("expert", "random"):
         raise ValueError(f"policy must be 'expert', 'random' or a batch expert, got {policy!r}")
+    if noise and policy != "expert":
+        raise ValueError(f"noise={noise} needs policy 'expert' (it perturbs an expert's actions), got {policy!r}")
     if policy == "expert" and task.make_expert is None:
         raise ValueError(f"task {task.id!r} has no expert")
     cap, n = step_cap(task, max_steps), len(envs)
-    obs, experts, records = [None] * n, [None] * n, []
+    obs, experts, records, noisy = [None] * n, [None] * n, [], [None] * n
     for i, (env, seed) in enumerate(zip(envs, seeds, strict=True)):
         obs[i], info = reset_episode(env, seed)
         if policy == "expert":
             experts[i] = task.make_expert()
             experts[i].reset(env, obs[i], info)
+            noisy[i] = ActionNoise(noise, seed, env) if noise else None
         elif not isinstance(policy, str):
             policy.reset(env, obs[i], info, slot=i)
         tracked = None if task.success_key is None else False
@@ -140,7 +149,15 @@ def play_episodes(
             actions = policy.act_batch([obs[i] for i in alive], alive)
         still = []
         for i, action in zip(alive, actions):
-            obs[i], reward, terminated, truncated, info = envs[i].step(action)
+            executed = action
+            if noisy[i] is not None:
+                if getattr(experts[i], "stuck", False):  # no label from here on: the episode ends before this step
+                    records[i].done = records[i].truncated = True
+                    if on_end is not None and records[i].length:  # a zero-step one is reported below
+                        on_end(i, records[i])
+                    continue
+                executed = noisy[i].perturb(action, experts[i])
+            obs[i], reward, terminated, truncated, info = envs[i].step(executed)
             if not records[i].add(action, obs[i], reward, terminated, truncated, step_success(task, info)):
                 still.append(i)
             elif on_end is not None:
@@ -154,10 +171,47 @@ def play_episodes(
 
 
 def play_episode(
-    task, env, seed: int, policy: str | BatchExpert = "expert", max_steps: int | None = None, record: bool = False
+    task,
+    env,
+    seed: int,
+    policy: str | BatchExpert = "expert",
+    max_steps: int | None = None,
+    record: bool = False,
+    noise: float = 0.0,
 ) -> EpisodeRecord:
     """One episode of ``policy`` on ``env`` (see :func:`play_episodes`)."""
-    return play_episodes(task, [env], [seed], policy, max_steps=max_steps, record=record)[0]
+    return play_episodes(task, [env], [seed], policy, max_steps=max_steps, record=record, noise=noise)[0]
+
+
+class ActionNoise:
+    """Noise injection into an expert's demonstrations (DART, Laskey et al., CoRL 2017).
+
+    A cloned policy drifts off the expert's states after its first mistakes and has never seen how to come
+    back; an episode whose executed actions are perturbed visits such states, and its labels are still the
+    expert's actions there, i.e. the corrections. With probability ``p`` a step executes
+    ``env.action_space.sample()`` (the env's seeded draw) instead of the expert's action; the coin of episode
+    ``seed`` is its own generator, so an episode depends on its seed alone. An expert whose plan depends on
+    what was executed is told through its optional ``executed(action)`` (the BabyAI bot replans from it;
+    Sokoban's planner replans on any grid it did not predict). An expert with a true ``stuck`` attribute has
+    no label for the state (a random push made the level unsolvable): the episode ends there, truncated.
+    """
+
+    STREAM = 0x6E6F6973  # separates the coin's generator from every other use of the episode seed
+
+    def __init__(self, p: float, seed: int, env):
+        if not 0.0 <= p < 1.0:
+            raise ValueError(f"noise={p} must be in [0, 1): the probability that a step's action is random")
+        self.p, self.env = float(p), env
+        self.rng = np.random.default_rng([int(seed), self.STREAM])
+
+    def perturb(self, action, expert):
+        """The action to execute for the expert's ``action``; tells the expert when it is not its own."""
+        if self.rng.random() >= self.p:
+            return action
+        executed = self.env.action_space.sample()
+        if hasattr(expert, "executed") and not np.array_equal(executed, action):
+            expert.executed(executed)
+        return executed
 
 
 class EnvGroup:
