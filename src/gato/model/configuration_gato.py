@@ -129,6 +129,13 @@ class GatoConfig:
     """Loss on continuous *action* targets: 0 is the paper's one-hot cross-entropy (§2.3, eq. 2); > 0 replaces
     the one-hot target by a Gaussian over the 1024 continuous bins with this standard deviation in bins
     (histogram loss, Imani & White 2018), crediting bins near the logged one. Only the training target changes."""
+    loss_per_sequence: bool = False
+    """Training objective: each sequence's targets share one unit of weight, so the batch loss is the mean over
+    sequences of each one's mean target cross-entropy. False is eq. 2 read literally (every target weighs one),
+    under which a domain's share of the gradient is its share of the *targets*: a 512-token text window holds
+    ~510 targets, a BabyAI window ~18 (its actions), so in the demo's mixture text took ~55% of the loss and
+    BabyAI ~4% whatever the domain weights. With this, the domain weights are the loss weights. Logged losses
+    and ``GatoOutput.loss_sum / num_targets`` stay per target."""
     text_vocab_size: int = 0
     """Text ids the output covers: ids ``[text_vocab_size, 32000)`` get no logit (``-inf``: never a target, never
     sampled), so neither the loss nor sampling spends anything on pieces the text tokenizer does not have (the
@@ -218,7 +225,15 @@ class GatoConfig:
         return cls.from_dict(json.loads(p.read_text()))
 
 
-_CPU = dict(value_embedding=True, observation_lookup=False, timestep_summary=True, continuous_output_sigma=0.1)
+# loss_per_sequence: in a mixture with text, eq. 2's per-target weighting gave BabyAI ~4% of the loss; weighting
+# sequences alike lifted three BabyAI tasks trained beside text from 16.0 to 46.4 normalized (docs/results.md)
+_CPU = dict(
+    value_embedding=True,
+    observation_lookup=False,
+    timestep_summary=True,
+    continuous_output_sigma=0.1,
+    loss_per_sequence=True,
+)
 PRESETS: dict[str, GatoConfig] = {
     "debug": GatoConfig(name="debug", n_layer=2, n_head=2, d_model=32, d_ff=64, head_dim=16, patch_channels=32),
     # the CPU presets add the value embedding (CartPole alone, 3 minutes: 12.1 normalized without, 99.6 with)

@@ -120,11 +120,15 @@ class GatoOutput:
     (``'last'``) or None; column ``i`` is id ``i`` (``-inf`` for ids the output leaves out,
     ``config.text_vocab_size``). Loss fields are set when the batch has ``loss_mask`` and logits are
     'targets'/'all'. ``target_index``: (N, 2) (b, t) of each target token; ``token_loss``: its detached
-    cross-entropy."""
+    cross-entropy. ``loss_sum / num_targets`` is the mean cross-entropy per target (eq. 2); ``loss`` is
+    ``weighted_loss_sum / loss_weight``, the training objective, which equals it unless
+    ``config.loss_per_sequence``."""
 
     loss: torch.Tensor | None = None
     loss_sum: torch.Tensor | None = None
     num_targets: int = 0
+    weighted_loss_sum: torch.Tensor | None = None  # the training objective's numerator (config.loss_per_sequence)
+    loss_weight: float = 0.0  # its denominator: num_targets, or the number of sequences with a target
     token_loss: torch.Tensor | None = None
     target_index: torch.Tensor | None = None
     _logits: torch.Tensor | None = None
@@ -323,8 +327,14 @@ class GatoModel(nn.Module):
                 token_loss[soft] = _histogram_loss(logits[soft].float(), bins, sigma, cont_at)
         n = targets.numel()
         out.loss_sum = token_loss.sum()
-        out.loss = out.loss_sum / max(n, 1)
         out.num_targets = n
+        if self.config.loss_per_sequence and n:  # each sequence's targets share one unit of weight
+            per_seq = torch.bincount(idx[:, 0], minlength=sel.shape[0])  # (B,) targets per sequence
+            out.weighted_loss_sum = (token_loss / per_seq[idx[:, 0]].to(token_loss.dtype)).sum()
+            out.loss_weight = float((per_seq > 0).sum())
+        else:
+            out.weighted_loss_sum, out.loss_weight = out.loss_sum, float(n)
+        out.loss = out.weighted_loss_sum / max(out.loss_weight, 1.0)
         out.token_loss = token_loss.detach()
         out.target_index = idx + torch.tensor([0, 1], device=idx.device)  # (b, t+1): the target's position
 

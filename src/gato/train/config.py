@@ -147,6 +147,12 @@ class TrainConfig:
         "(config.timestep_summary) (default: preset, or the checkpoint's)",
         negatable=True,
     )
+    loss_per_sequence: bool | None = option(
+        None,
+        "each sequence's targets share one unit of loss weight, so domain weights are loss weights; off: every "
+        "target weighs one (eq. 2) (config.loss_per_sequence) (default: preset, or the checkpoint's)",
+        negatable=True,
+    )
     label_sigma: float | None = option(
         None,
         "continuous action targets: Gaussian over bins with this std in bins, 0 = one-hot "

@@ -82,6 +82,7 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         ("value_octaves", "value_octaves"),
         ("label_sigma", "continuous_label_sigma"),
         ("output_sigma", "continuous_output_sigma"),
+        ("loss_per_sequence", "loss_per_sequence"),
     ):
         if getattr(cfg, flag) is not None:  # None keeps the preset's (or the checkpoint's) value
             changes[key] = getattr(cfg, flag)
@@ -153,6 +154,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     if cfg.init_from and resume_dir is None:
         keys = ("dropout", "stochastic_depth", "zero_action_inputs", "continuous_label_sigma", "text_vocab_size")
+        keys += ("loss_per_sequence",)  # training-side fields a fine-tune may set
         model = GatoModel.from_pretrained(cfg.init_from, **{k: getattr(mc, k) for k in keys})
     else:
         model = GatoModel(mc)
@@ -252,8 +254,10 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
             n_global = all_reduce_sum(
                 torch.tensor(float(out.num_targets), dtype=torch.float64, device=info.device), info
             )
-            denom = max(float(n_global), 1.0)
-            loss = out.loss_sum * (info.world_size / denom)
+            # the objective's denominator over every rank: the targets, or the sequences (loss_per_sequence)
+            w_global = all_reduce_sum(torch.tensor(out.loss_weight, dtype=torch.float64, device=info.device), info)
+            denom = max(float(w_global), 1.0)
+            loss = out.weighted_loss_sum * (info.world_size / denom)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             grad_norm = None
@@ -262,7 +266,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
                 grad_norm = float(grad_norm.full_tensor() if hasattr(grad_norm, "full_tensor") else grad_norm)
             opt.step()
 
-            loss_global = float(all_reduce_sum(out.loss_sum.detach().double(), info)) / denom
+            loss_global = float(all_reduce_sum(out.weighted_loss_sum.detach().double(), info)) / denom
             if not math.isfinite(loss_global):
                 raise FloatingPointError(f"non-finite loss {loss_global} at step {step + 1}; last checkpoint kept")
             stats.update(out, batch)
