@@ -133,9 +133,9 @@ class GatoConfig:
     """Training objective: each sequence's targets share one unit of weight, so the batch loss is the mean over
     sequences of each one's mean target cross-entropy. False is eq. 2 read literally (every target weighs one),
     under which a domain's share of the gradient is its share of the *targets*: a 512-token text window holds
-    ~510 targets, a BabyAI window ~18 (its actions), so in the demo's mixture text took ~55% of the loss and
-    BabyAI ~4% whatever the domain weights. With this, the domain weights are the loss weights. Logged losses
-    and ``GatoOutput.loss_sum / num_targets`` stay per target."""
+    511 targets, a BabyAI window 3 (its actions), so in the demo's mixture text took 54% of the loss and BabyAI
+    0.7% whatever the domain weights (``bench/loss_share.py``). With this, the domain weights are the loss
+    weights. Logged losses and ``GatoOutput.loss_sum / num_targets`` stay per target."""
     text_vocab_size: int = 0
     """Text ids the output covers: ids ``[text_vocab_size, 32000)`` get no logit (``-inf``: never a target, never
     sampled), so neither the loss nor sampling spends anything on pieces the text tokenizer does not have (the
@@ -225,7 +225,7 @@ class GatoConfig:
         return cls.from_dict(json.loads(p.read_text()))
 
 
-# loss_per_sequence: in a mixture with text, eq. 2's per-target weighting gave BabyAI ~4% of the loss; weighting
+# loss_per_sequence: in a mixture with text, eq. 2's per-target weighting gave BabyAI 0.7% of the loss; weighting
 # sequences alike lifted three BabyAI tasks trained beside text from 16.0 to 46.4 normalized (docs/results.md)
 _CPU = dict(
     value_embedding=True,
