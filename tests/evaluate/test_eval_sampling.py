@@ -75,6 +75,29 @@ def test_per_row_generators_make_rows_independent_of_each_other():
     assert a[1:].tolist() == b.tolist()
 
 
+def test_a_rows_draws_do_not_depend_on_how_wide_another_rows_range_is():
+    torch.manual_seed(3)
+    logits = torch.randn(2, 1200)
+    lo, hi = torch.tensor([10, 100]), torch.tensor([17, 1124])  # 7 discrete actions beside 1024 bins
+    for parallel in (False, True):
+        g_alone, g_batched = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+        for _ in range(20):  # steps: the generator's state after each draw must agree too
+            if parallel:  # (B, A, V): row 0 holds two dimensions of its own
+                x = logits[:1, None].expand(1, 2, -1)
+                alone = sample_restricted(x, lo[0], hi[0], temperature=1.0, generators=[g_alone])
+                wide = torch.stack([lo[0].expand(2), lo[1].expand(2)]), torch.stack([hi[0].expand(2), hi[1].expand(2)])
+                other = torch.Generator().manual_seed(9)
+                both = sample_restricted(torch.cat([x, x]), *wide, temperature=1.0, generators=[g_batched, other])
+                assert torch.equal(alone[0], both[0])
+            else:
+                alone = sample_restricted(logits[:1], lo[:1], hi[:1], temperature=1.0, generators=[g_alone])
+                both = sample_restricted(
+                    logits, lo, hi, temperature=1.0, generators=[g_batched, torch.Generator().manual_seed(9)]
+                )
+                assert int(alone[0]) == int(both[0])
+        assert torch.equal(g_alone.get_state(), g_batched.get_state())
+
+
 def test_bad_ranges_and_temperature_are_rejected():
     with pytest.raises(ValueError, match="invalid action token range"):
         sample_restricted(torch.zeros(1, 10), 5, 5)

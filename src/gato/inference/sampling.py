@@ -70,7 +70,7 @@ def sample_restricted(
     hi_t = torch.as_tensor(hi, dtype=torch.long, device=logits.device).expand(lead)
     win = _window(logits, lo_t, hi_t)  # (..., W)
     if temperature > 0:
-        u = _uniform(win.shape, generators)
+        u = _uniform(win.shape, hi_t - lo_t, generators)
         u = u.to(win.device).clamp_min(torch.finfo(torch.float32).tiny)
         win = win / temperature - torch.log(-torch.log(u))  # Gumbel-max
     idx = win.argmax(-1)
@@ -90,10 +90,18 @@ def _point(win: torch.Tensor, decode: str) -> torch.Tensor:
     return (p * offs).sum(-1).round().long()
 
 
-def _uniform(shape: torch.Size, generators: list[torch.Generator | None] | None) -> torch.Tensor:
-    """U[0, 1) of ``shape``; row ``b`` (first dim) drawn from ``generators[b]`` when given."""
+def _uniform(shape: torch.Size, widths: torch.Tensor, generators: list[torch.Generator | None] | None) -> torch.Tensor:
+    """U[0, 1) of ``shape`` (..., W). With ``generators``, row ``b`` (first dim) draws from ``generators[b]``
+    exactly ``widths`` numbers per window, its own dimensions' range sizes in order, and the entries past them
+    (``-inf`` logits) are 1/2: the draws, and the generator's state after them, do not depend on how wide another
+    row's range is (a discrete row batched beside 1024 continuous bins draws what it draws alone)."""
     if generators is None:
         return torch.rand(shape)
     if len(generators) != shape[0]:
         raise ValueError(f"{len(generators)} generators for {shape[0]} rows")
-    return torch.stack([torch.rand(shape[1:], generator=g) for g in generators])
+    out = torch.full(shape, 0.5)
+    flat, n = out.view(shape[0], -1, shape[-1]), widths.reshape(shape[0], -1).tolist()
+    for b, g in enumerate(generators):
+        for a, w in enumerate(n[b]):
+            flat[b, a, :w] = torch.rand(w, generator=g)
+    return out
