@@ -226,7 +226,8 @@ class GatoConfig:
 
 
 # loss_per_sequence: in a mixture with text, eq. 2's per-target weighting gave BabyAI 0.7% of the loss; weighting
-# sequences alike lifted three BabyAI tasks trained beside text from 16.0 to 46.4 normalized (docs/results.md)
+# sequences alike lifted three BabyAI tasks trained beside text from 16.0 / 22.0 to 46.4 / 57.4 normalized (two
+# seeds, docs/results.md)
 _CPU = dict(
     value_embedding=True,
     observation_lookup=False,
