@@ -90,6 +90,23 @@ def _failure_counts(task_dir: Path) -> dict:
     return {"count": len(fails), "by_kind": kinds, "examples": examples, "file": "failures.jsonl"}
 
 
+def _reference_returns(pool, task, policy: str, seed: int, n: int, label: str, on_fail) -> dict | None:
+    """Returns of ``n`` unstored ``policy`` episodes on seeds ``seed + RANDOM_SEED_OFFSET + j``: episodes, mean,
+    std and the list; None if every one failed (each failure is recorded under ``label``)."""
+    returns: dict[int, float] = {}
+    jobs = iter([Job(policy, j, seed + RANDOM_SEED_OFFSET + j) for j in range(n)])
+    pool.run(
+        task,
+        lambda: next(jobs, None),
+        lambda j, ep: returns.__setitem__(j.index, ep.episode_return),
+        lambda j, *why: on_fail(Job(label, j.index, j.seed), *why),
+    )
+    if not returns:
+        return None
+    r = np.asarray([returns[k] for k in sorted(returns)])
+    return {"episodes": len(r), "mean": float(r.mean()), "std": float(r.std()), "returns": r.tolist()}
+
+
 def collect_task(
     task_id: str,
     out_dir,
@@ -215,42 +232,21 @@ def collect_task(
     pool = pool or WorkerPool(workers)
     expert_s = None
     try:
-        rnd = writer.card_extra.get("random") or {}
-        if random_episodes and rnd.get("episodes") != random_episodes:  # first: the filter may use it
-            returns: dict[int, float] = {}
-            jobs = iter([Job("random", j, seed + RANDOM_SEED_OFFSET + j) for j in range(random_episodes)])
-            pool.run(
-                task, lambda: next(jobs, None), lambda j, ep: returns.__setitem__(j.index, ep.episode_return), on_fail
-            )
-            if returns:
-                r = np.asarray([returns[k] for k in sorted(returns)])
-                writer.card_extra["random"] = {
-                    "episodes": len(r),
-                    "mean": float(r.mean()),
-                    "std": float(r.std()),
-                    "returns": r.tolist(),
-                    "policy": "env.action_space.sample()",
-                }
-        ref = writer.card_extra.get("expert_reference") or {}
-        if noise and ref.get("episodes") != random_episodes:
-            returns = {}
-            refs = iter([Job("expert", j, seed + RANDOM_SEED_OFFSET + j) for j in range(random_episodes)])
-            pool.run(
-                task,
-                lambda: next(refs, None),
-                lambda j, ep: returns.__setitem__(j.index, ep.episode_return),
-                lambda j, *why: on_fail(Job("expert_reference", j.index, j.seed), *why),
-            )
-            if returns:
-                r = np.asarray([returns[k] for k in sorted(returns)])
-                writer.card_extra["expert_reference"] = {
-                    "episodes": len(r),
-                    "mean": float(r.mean()),
-                    "std": float(r.std()),
-                    "returns": r.tolist(),
-                    "policy": "the expert without noise, on the random episodes' seeds (not stored)",
-                }
-
+        # references on seeds base + RANDOM_SEED_OFFSET + j, not stored: the random policy's return (first: the
+        # filter may use it) and, for noisy episodes, the clean expert's (the card's expert return)
+        for key, policy, label, wanted in (
+            ("random", "random", "env.action_space.sample()", random_episodes > 0),
+            (
+                "expert_reference",
+                "expert",
+                "the expert without noise, on the random episodes' seeds (not stored)",
+                noise > 0,
+            ),
+        ):
+            if wanted and (writer.card_extra.get(key) or {}).get("episodes") != random_episodes:
+                stats = _reference_returns(pool, task, policy, seed, random_episodes, key, on_fail)
+                if stats:
+                    writer.card_extra[key] = stats | {"policy": label}
         t0 = time.monotonic()
         pool.run(task, next_expert, on_done, on_fail)
         writer.flush()
