@@ -372,7 +372,7 @@ def main(argv=None) -> dict:
     for tid in tasks:
         n_eps, cap = TASKS.get(tid, (50, None))
         task_dir = collect(tid, data, n_eps)
-        noisy = f"__n{args.noise:g}" if args.noise else ""
+        noisy, tag = (f"__n{args.noise:g}", f"+n{args.noise:g}") if args.noise else ("", "")  # run name, arm label
         if args.noise:
             task_dir = collect(tid, work / f"data-noise{args.noise:g}", n_eps, args.noise)
         floor = None
@@ -406,7 +406,7 @@ def main(argv=None) -> dict:
                 ev_dir = run / ("eval" if decode == "mode" else f"eval__{decode}")
                 ev = evaluate_arm(run, data, tid, ev_dir, args.episodes, args.seed, cap, args.precision, decode)
                 floor = floor_of(floor, nn_path, tid, task_dir, ev, args, cap)
-                label = (arm + (f"+n{args.noise:g}" if args.noise else "")) + ("" if decode == "mode" else f"@{decode}")
+                label = arm + tag + ("" if decode == "mode" else f"@{decode}")
                 row = {
                     "task": tid,
                     "arm": label,

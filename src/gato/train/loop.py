@@ -153,8 +153,14 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
         mc = mc.replace(text_vocab_size=_text_vocab_size(cfg, base, tokenizer))
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     if cfg.init_from and resume_dir is None:
-        keys = ("dropout", "stochastic_depth", "zero_action_inputs", "continuous_label_sigma", "text_vocab_size")
-        keys += ("loss_per_sequence",)  # training-side fields a fine-tune may set
+        keys = (
+            "dropout",
+            "stochastic_depth",
+            "zero_action_inputs",
+            "continuous_label_sigma",
+            "text_vocab_size",
+            "loss_per_sequence",
+        )  # fields this run may set on the checkpoint's config
         model = GatoModel.from_pretrained(cfg.init_from, **{k: getattr(mc, k) for k in keys})
     else:
         model = GatoModel(mc)
@@ -251,12 +257,11 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
             wrapped.train()
             with autocast:
                 out = wrapped(batch)
-            n_global = all_reduce_sum(
-                torch.tensor(float(out.num_targets), dtype=torch.float64, device=info.device), info
-            )
-            # the objective's denominator over every rank: the targets, or the sequences (loss_per_sequence)
-            w_global = all_reduce_sum(torch.tensor(out.loss_weight, dtype=torch.float64, device=info.device), info)
-            denom = max(float(w_global), 1.0)
+            # one collective for the targets (the FLOPs) and the objective's denominator over every rank: the
+            # targets, or the sequences with a target (loss_per_sequence)
+            counts = torch.tensor([out.num_targets, out.loss_weight], dtype=torch.float64, device=info.device)
+            n_global, w_global = all_reduce_sum(counts, info).tolist()
+            denom = max(w_global, 1.0)
             loss = out.weighted_loss_sum * (info.world_size / denom)
             opt.zero_grad(set_to_none=True)
             loss.backward()
