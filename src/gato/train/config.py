@@ -15,7 +15,8 @@ from gato.utils.config_cli import add_config_arguments, config_from_args, option
 from gato.utils.precision import PRECISIONS
 
 # Per-preset defaults: max_lr, warmup_steps, decay_steps (None = run length), global batch, seq_len, whether
-# textual observations are targets, packing, and whether the output leaves out the text ids no tokenizer piece has
+# textual observations are targets, packing, whether the output leaves out the text ids no tokenizer piece has, and
+# whether the blocks are compiled (gato.train.compiling)
 _PAPER = dict(
     warmup_steps=15_000,
     decay_steps=1_000_000,
@@ -24,8 +25,11 @@ _PAPER = dict(
     obs_text_targets=True,
     pack=False,
     live_vocab=False,
+    compile=False,
 )
-_CPU = dict(decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=True, live_vocab=True)
+_CPU = dict(
+    decay_steps=None, batch_size=8, seq_len=1024, obs_text_targets=False, pack=True, live_vocab=True, compile=True
+)
 PRESET_DEFAULTS: dict[str, dict] = {
     "debug": dict(
         lr=1e-3,
@@ -36,6 +40,7 @@ PRESET_DEFAULTS: dict[str, dict] = {
         obs_text_targets=True,
         pack=False,
         live_vocab=False,
+        compile=False,
     ),
     # textual observations are inputs only on the CPU presets: as targets they cut BabyAI GoToRedBall from 31.9
     # to 0.7 normalized; windows are packed with whole episodes (no padding; Pendulum -24.1 -> -11.6, DM Control
@@ -195,10 +200,12 @@ class TrainConfig:
         choices=PRECISIONS,
     )
     device: str = option("auto", "auto, cpu or cuda")
-    compile: bool = option(
-        False,
-        "compile each transformer block with torch.compile (fixed shapes; the first step pays ~30 s of "
-        "compilation; bench/train_throughput.py --compile measures the gain)",
+    compile: bool | None = option(
+        None,
+        "compile each transformer block with torch.compile (fixed shapes, compiled before the first step in "
+        "10-40 s; eager, with a warning, where compilation fails; bench/train_throughput.py --compile measures "
+        "the gain) (default: on for tiny and small, off for fine-tuning and the other presets)",
+        negatable=True,
     )
     peak_flops: float | None = option(None, "peak FLOP/s per device for MFU (default: 1.97e12 bf16 on CPU)")
     num_threads: int = option(
@@ -225,6 +232,8 @@ class TrainConfig:
             obs_text_targets=self.obs_text_targets if self.obs_text_targets is not None else d["obs_text_targets"],
             pack=self.pack if self.pack is not None else d["pack"],
             live_vocab=self.live_vocab if self.live_vocab is not None else d["live_vocab"],
+            # fine-tuning trains in short calls (one per evaluation): each would pay the compilation again
+            compile=self.compile if self.compile is not None else d["compile"] and not self.finetune,
             schedule=self.schedule
             or ("time" if self.max_minutes > 0 and not self.finetune and self.preset not in PAPER_PRESETS else "steps"),
         )

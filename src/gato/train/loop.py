@@ -23,6 +23,7 @@ from gato.model.configuration_gato import PAPER_PRESETS, GatoConfig, get_preset
 from gato.model.modeling_gato import GatoModel
 from gato.tokenizers.constants import DISCRETE_VOCAB, TEXT_VOCAB
 from gato.train import checkpoint as ckpt_io
+from gato.train.compiling import compile_blocks
 from gato.train.config import TrainConfig
 from gato.train.distributed import DistInfo, all_reduce_sum, cleanup, init_distributed, unwrap, wrap_model
 from gato.train.metrics import LossStats, MetricsWriter, default_peak_flops
@@ -165,9 +166,13 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     else:
         model = GatoModel(mc)
     model.to(info.device)
+    autocast = (
+        torch.autocast(device_type=info.device.type, dtype=torch.bfloat16) if cfg.precision == "bf16" else nullcontext()
+    )
     if cfg.compile:  # in place: parameter names, checkpoints and the optimizer see the eager modules
-        for block in model.blocks:
-            block.compile(dynamic=False)
+        took = compile_blocks(model, per_rank, cfg.seq_len, autocast)
+        if took is not None and info.is_main:
+            print(f"gato train: compiled the {mc.n_layer} blocks in {took:.1f} s (--no-compile: eager)", flush=True)
     torch.manual_seed(cfg.seed + 1 + info.rank)  # dropout / stochastic depth draws differ per rank
     domains = list(getattr(sampler, "domains", []) or [])
 
@@ -195,9 +200,6 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     writer = MetricsWriter(run_dir, info, resume_step=start if resume_dir is not None else None)
     stats = LossStats(domains)
     peak = cfg.peak_flops or default_peak_flops(info.device, cfg.precision)
-    autocast = (
-        torch.autocast(device_type=info.device.type, dtype=torch.bfloat16) if cfg.precision == "bf16" else nullcontext()
-    )
     schedule = dict(
         max_lr=cfg.lr,
         warmup_steps=cfg.warmup_steps,
