@@ -75,3 +75,34 @@ def test_left_padded_batch_puts_every_rows_last_token_in_the_last_column():
     assert b["tokens"][:, -1].tolist() == [3, 0, 4]
     assert b["valid"].tolist() == [[True] * 3, [False] * 3, [False, False, True]]
     assert b["loss_mask"].tolist() == [[False, False, True], [False] * 3, [False, False, True]]
+
+
+def test_left_padded_batch_equals_padding_sequences_then_collate():
+    """Rows written in place give the batch that concatenating padding sequences and collating gives, images
+    (patches re-based across rows) included."""
+    import numpy as np
+
+    from gato.inference.batch import padding
+    from gato.tokenizers.sequence import TokenSequence, collate
+    from gato.tokenizers.spec import TimestepSpec
+
+    rng = np.random.default_rng(0)
+    import gymnasium as gym
+
+    spec = TimestepSpec(
+        gym.spaces.Dict({"img": gym.spaces.Box(0, 255, (32, 16, 3), np.uint8), "x": gym.spaces.Box(-1, 1, (3,))}),
+        gym.spaces.Discrete(3),
+    )
+    obs = {"img": rng.integers(0, 256, (2, 32, 16, 3)).astype(np.uint8), "x": rng.normal(size=(2, 3))}
+    img_seq = spec.tokenize_episode(obs, np.array([1, 2]))
+    rows = [img_seq[3:], None, TokenSequence.from_tokens([4, 5], kind=C.KIND_DISCRETE, obs_pos=[0, 1]), img_seq]
+    got = left_padded_batch(rows)
+    t = max(len(r) for r in rows if r is not None)
+    lens = [len(r) if r is not None else 0 for r in rows]
+    ref = collate(
+        [TokenSequence.concat([padding(t - n), r]) if n else padding(t) for r, n in zip(rows, lens)], t, train=False
+    )
+    ref["valid"] = torch.arange(t)[None, :] >= torch.tensor([t - n for n in lens])[:, None]
+    assert got.keys() == ref.keys() and got["patches"].shape[0] == 6  # 2 + 4 patches
+    for k in ref:
+        assert torch.equal(got[k], ref[k]), k

@@ -74,13 +74,20 @@ def stack_observations(spec: TimestepSpec, observations: list):
     return stacked if list(stacked) != [""] else stacked[""]
 
 
-def tokenize_observations(spec: TimestepSpec, observations: list, text_tokenizer=None) -> list[TokenSequence]:
+def tokenize_observations(
+    spec: TimestepSpec, observations: list, text_tokenizer=None, *, timesteps=None
+) -> list[TokenSequence]:
     """One observation per environment -> one ``obs fields + '|'`` sequence each, tokenized in one
-    vectorized :meth:`TimestepSpec.tokenize_episode` call (the environments play the role of time)."""
+    vectorized :meth:`TimestepSpec.tokenize_episode` call (the environments play the role of time).
+    ``timesteps[i]``: environment ``i``'s timestep in its episode (default ``i``)."""
     if not observations:
         return []
     seq = spec.tokenize_episode(stack_observations(spec, observations), None, text_tokenizer=text_tokenizer)
-    return timestep_units(seq)
+    env = seq.timestep  # (N,) the environment of each token, 0..n-1 in order
+    ends = np.cumsum(np.bincount(env, minlength=len(observations))).tolist()
+    if timesteps is not None:
+        seq.timestep = np.asarray(timesteps, np.int32)[env]
+    return [seq[a:b] for a, b in zip([0, *ends[:-1]], ends)]
 
 
 def action_sequence(spec: TimestepSpec, tokens, *, timestep: int = -1) -> TokenSequence:

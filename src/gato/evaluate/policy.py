@@ -64,6 +64,7 @@ class _Task:
         self.prompt = ctx.prompt if ctx.prompt is not None and len(ctx.prompt) else TokenSequence.empty()
         lo, hi = ctx.spec.action_token_ranges()
         self.lo, self.hi, self.n_act = torch.from_numpy(lo), torch.from_numpy(hi), len(lo)
+        self.lo_ids, self.hi_ids = lo.tolist(), hi.tolist()  # per-step lookups: ints, not tensor indexing
         self.kinds = torch.tensor([KINDS[f.kind] for f in ctx.spec.action_fields for _ in range(f.size)])
         # parallel sampling's A placeholder action tokens at timestep 0 (ids ignored: zeroed action inputs)
         self.placeholders = action_sequence(ctx.spec, lo, timestep=0)
@@ -76,6 +77,7 @@ class _Row:
     def __init__(self):
         self.task: str | None = None
         self.hist: deque[TokenSequence] = deque()  # whole timesteps of the episode kept in the window
+        self.hist_tokens = 0  # their total length (kept up to date: the window check runs every step)
         self.pending = TokenSequence.empty()  # tokens of the window not yet in the cache
         self.stale = True  # the cache holds nothing valid for this row
         self.steps = 0
@@ -172,6 +174,7 @@ class BatchedPolicy:
         for i, r in enumerate(rows):
             row = self._row(r)
             row.task, row.hist, row.pending, row.stale, row.steps = task, deque(), TokenSequence.empty(), True, 0
+            row.hist_tokens = 0
             if seeds is not None:
                 s = int(seeds[i])
             else:
@@ -184,7 +187,7 @@ class BatchedPolicy:
         rows = list(rows)
         for r in rows:
             row = self._row(r)
-            row.task, row.hist, row.pending, row.stale = None, deque(), TokenSequence.empty(), True
+            row.task, row.hist, row.pending, row.stale, row.hist_tokens = None, deque(), TokenSequence.empty(), True, 0
         if self.cache is not None and rows:
             self.cache.reset_rows(torch.tensor(rows))  # idle rows hold no keys (compaction frees their slots)
 
@@ -234,9 +237,9 @@ class BatchedPolicy:
         for key in sorted({self.rows[r].task for r in rows}):
             t = self.tasks[key]
             group = [r for r in rows if self.rows[r].task == key]
-            seqs = tokenize_observations(t.spec, [observations[r] for r in group], t.text_tokenizer)
+            steps = [self.rows[r].steps for r in group]
+            seqs = tokenize_observations(t.spec, [observations[r] for r in group], t.text_tokenizer, timesteps=steps)
             for r, s in zip(group, seqs):
-                s = s.with_timestep_offset(self.rows[r].steps - int(s.timestep[0]))
                 if self.parallel:
                     s = TokenSequence.concat([s, t.placeholders.with_timestep_offset(self.rows[r].steps)])
                 out[r] = s
@@ -278,8 +281,8 @@ class BatchedPolicy:
         """Ids (N,) for ``logits`` (N, V): entry i is action dimension ``dims[i]`` of row ``rows[i]``, drawn
         from that dimension's id range with the row's own generator."""
         tasks = [self.tasks[self.rows[r].task] for r in rows]
-        lo = torch.stack([t.lo[d] for t, d in zip(tasks, dims)])
-        hi = torch.stack([t.hi[d] for t, d in zip(tasks, dims)])
+        lo = torch.tensor([t.lo_ids[d] for t, d in zip(tasks, dims)], dtype=tasks[0].lo.dtype)
+        hi = torch.tensor([t.hi_ids[d] for t, d in zip(tasks, dims)], dtype=tasks[0].hi.dtype)
         gens = [self.rows[r].gen for r in rows] if self.temperature > 0 else None
         a = self.vocab_lo
         cont = lo >= CONTINUOUS_OFFSET  # continuous bins are ids [CONTINUOUS_OFFSET, SEPARATOR_ID)
@@ -317,6 +320,7 @@ class BatchedPolicy:
                 o = obs[r][: len(obs[r]) - t.n_act] if self.parallel else obs[r]  # without the placeholders
                 act = action_sequence(t.spec, tokens[r, : t.n_act].numpy(), timestep=row.steps)
                 row.hist.append(TokenSequence.concat([o, act]))
+                row.hist_tokens += len(row.hist[-1])
                 row.pending = act[t.n_act - 1 :] if not self.parallel and t.n_act == a_max else TokenSequence.empty()
                 row.steps += 1
                 actions[r] = index_tree(decoded, i)
@@ -332,12 +336,14 @@ class BatchedPolicy:
             row = self.rows[r]
             p = len(self.tasks[row.task].prompt)
             need = len(obs[r]) + (0 if self.parallel else self.tasks[row.task].n_act - 1)
-            size = p + sum(len(u) for u in row.hist) + need
+            size = p + row.hist_tokens + need
             if size <= self.max_context:
                 continue
             target = max(p + need, int(p + self.overflow_keep * (self.max_context - p)))
             while size > target and row.hist:
-                size -= len(row.hist.popleft())
+                n = len(row.hist.popleft())
+                size -= n
+                row.hist_tokens -= n
             if size > self.max_context:
                 raise ValueError(
                     f"row {r} (task {row.task!r}): prompt of {p} tokens + one step of {need} tokens exceed "

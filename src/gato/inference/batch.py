@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from gato.tokenizers import constants as C
-from gato.tokenizers.sequence import TokenSequence, collate
+from gato.tokenizers.sequence import TokenSequence, fill_batch
 
 
 def padding(n: int) -> TokenSequence:
@@ -28,10 +28,8 @@ def left_padded_batch(chunks: list[TokenSequence | None], *, targets: list[int] 
     ``loss_mask`` is cleared."""
     lengths = [len(c) if c is not None else 0 for c in chunks]
     t = max(max(lengths), 1)
-    seqs = [TokenSequence.concat([padding(t - n), c]) if n else padding(t) for c, n in zip(chunks, lengths)]
-    batch = collate(seqs, t, train=False)
-    valid = torch.arange(t)[None, :] >= torch.tensor([t - n for n in lengths])[:, None]
-    batch["valid"] = valid
+    batch = fill_batch(chunks, t, [t - n for n in lengths], train=False, pad_kind=C.KIND_SEPARATOR)
+    valid = batch["valid"]
     if targets is not None:
         mask = torch.zeros_like(valid)
         for b, k in enumerate(targets):

@@ -101,17 +101,31 @@ def collate(seqs: list[TokenSequence], seq_len: int, *, train: bool, rng: np.ran
     Sequences longer than ``seq_len`` are an error: windowing is the sampler's job. Patch positions are
     sampled from their intervals when ``train`` and set to the interval mean otherwise (appendix C.3).
     """
-    import torch
-
     if not seqs:
         raise ValueError("collate: empty list of sequences")
-    b = len(seqs)
     for i, s in enumerate(seqs):
         if len(s) > seq_len:
             raise ValueError(f"collate: sequence {i} has {len(s)} tokens > seq_len={seq_len}")
-    rng = rng if rng is not None else np.random.default_rng()
+    return fill_batch(seqs, seq_len, [0] * len(seqs), train=train, rng=rng)
+
+
+def fill_batch(
+    seqs: list[TokenSequence | None],
+    seq_len: int,
+    starts: list[int],
+    *,
+    train: bool,
+    rng: np.random.Generator | None = None,
+    pad_kind: int = 0,
+) -> dict:
+    """The batch dict of :func:`collate` with row ``i``'s tokens at columns ``[starts[i], starts[i] + len)``
+    (None: an empty row) and padding everywhere else: id 0 of kind ``pad_kind``, no loss, the shared position.
+    Rows are written in place, so left-padded deployment batches build no padding sequences."""
+    import torch
+
+    b = len(seqs)
     tokens = np.zeros((b, seq_len), np.int64)
-    kind = np.zeros((b, seq_len), np.int64)
+    kind = np.full((b, seq_len), pad_kind, np.int64)
     is_action = np.zeros((b, seq_len), bool)
     loss_mask = np.zeros((b, seq_len), bool)
     valid = np.zeros((b, seq_len), bool)
@@ -120,17 +134,23 @@ def collate(seqs: list[TokenSequence], seq_len: int, *, train: bool, rng: np.ran
     cols = np.zeros((b, seq_len, 2), np.int64)
     rows[..., 1] = cols[..., 1] = 1
     patches = []
-    for i, s in enumerate(seqs):
-        n = len(s)
-        tokens[i, :n], kind[i, :n], is_action[i, :n] = s.tokens, s.kind, s.is_action
-        loss_mask[i, :n], obs_pos[i, :n], valid[i, :n] = s.loss_mask, s.obs_pos, True
-        rows[i, :n], cols[i, :n] = s.patch_rows, s.patch_cols
+    for i, (s, a) in enumerate(zip(seqs, starts)):
+        if s is None or not len(s):
+            continue
+        e = a + len(s)
+        tokens[i, a:e], kind[i, a:e], is_action[i, a:e] = s.tokens, s.kind, s.is_action
+        loss_mask[i, a:e], obs_pos[i, a:e], valid[i, a:e] = s.loss_mask, s.obs_pos, True
+        rows[i, a:e], cols[i, a:e] = s.patch_rows, s.patch_cols
         img = s.patch_index[s.patch_index >= 0]
         if img.size:
             patches.append(s.patches[img])
     is_image = kind == KIND_IMAGE
-    pr = np.where(is_image, select_positions(rows, train=train, rng=rng), 0)
-    pc = np.where(is_image, select_positions(cols, train=train, rng=rng), 0)
+    if patches or train:  # training draws positions for every batch, so its rng stream is independent of images
+        rng = rng if rng is not None else np.random.default_rng()
+        pr = np.where(is_image, select_positions(rows, train=train, rng=rng), 0)
+        pc = np.where(is_image, select_positions(cols, train=train, rng=rng), 0)
+    else:
+        pr = pc = np.zeros((b, seq_len), np.int64)
     if patches:
         pix = normalize_patches(np.concatenate(patches)).transpose(0, 3, 1, 2)  # (P, C, 16, 16)
     else:
