@@ -27,3 +27,20 @@ def test_tokenize_observations_gives_each_environment_its_own_timestep(timesteps
     alone = tokenize_observations(SPEC, obs[2:3], timesteps=[0])[0]  # a row's tokens do not depend on the batch
     assert np.array_equal(alone.tokens, got[2].tokens)
     assert tokenize_observations(SPEC, []) == []
+
+
+def test_action_sequences_equal_one_action_sequence_per_row():
+    from gato.evaluate.context import action_sequence, action_sequences
+
+    spec = TimestepSpec(
+        gym.spaces.Box(-1, 1, (2,)), gym.spaces.Dict({"a": gym.spaces.Box(-1, 1, (2,)), "b": gym.spaces.Discrete(3)})
+    )
+    lo, _ = spec.action_token_ranges()
+    ids = np.stack([lo, lo + 1, lo + 2])  # (3, 3)
+    got = action_sequences(spec, ids, [4, 0, 9])
+    for row, t, g in zip(ids, [4, 0, 9], got, strict=True):
+        ref = action_sequence(spec, row, timestep=t)
+        for f in ("tokens", "kind", "is_action", "loss_mask", "obs_pos", "timestep", "patch_index"):
+            assert np.array_equal(getattr(g, f), getattr(ref, f)), f
+    with pytest.raises(ValueError, match="2 action tokens for an action of 3"):
+        action_sequences(spec, ids[:, :2], [0, 0, 0])

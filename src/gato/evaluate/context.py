@@ -103,6 +103,20 @@ def action_sequence(spec: TimestepSpec, tokens, *, timestep: int = -1) -> TokenS
     return seq
 
 
+def action_sequences(spec: TimestepSpec, tokens, timesteps) -> list[TokenSequence]:
+    """Whole actions (G, A) of G rows at their ``timesteps`` (G,) -> G sequences, as :func:`action_sequence`
+    gives one by one, built in one vectorized call."""
+    tok = np.asarray(tokens, np.int64)
+    g, a = tok.shape
+    kinds = np.concatenate([np.full(f.size, KINDS[f.kind]) for f in spec.action_fields])
+    if a != len(kinds):
+        raise ValueError(f"{a} action tokens for an action of {len(kinds)}")
+    seq = TokenSequence.from_tokens(tok.reshape(-1), kind=0, loss=True, is_action=True)
+    seq.kind[:] = np.tile(kinds, g)
+    seq.timestep[:] = np.repeat(np.asarray(timesteps, np.int32), a)
+    return [seq] if g == 1 else [seq[i * a : (i + 1) * a] for i in range(g)]
+
+
 def split_targets(logits, order, counts, width: int, n_rows: int) -> torch.Tensor:
     """(N, V) logits of ``logits='targets'`` (row-major, ``counts[i]`` for row ``order[i]``)
     -> (n_rows, width, V)."""

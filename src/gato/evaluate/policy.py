@@ -43,6 +43,7 @@ import torch
 from gato.evaluate.context import (
     TaskContext,
     action_sequence,
+    action_sequences,
     index_tree,
     split_targets,
     stack_trees,
@@ -76,7 +77,9 @@ class _Row:
 
     def __init__(self):
         self.task: str | None = None
-        self.hist: deque[TokenSequence] = deque()  # whole timesteps of the episode kept in the window
+        # whole timesteps of the episode kept in the window, each as its pieces (observation, action): joined
+        # only when a window is rebuilt, not every step
+        self.hist: deque[tuple[TokenSequence, ...]] = deque()
         self.hist_tokens = 0  # their total length (kept up to date: the window check runs every step)
         self.pending = TokenSequence.empty()  # tokens of the window not yet in the cache
         self.stale = True  # the cache holds nothing valid for this row
@@ -196,7 +199,7 @@ class BatchedPolicy:
         row = self._row(r)
         if row.task is None:
             return TokenSequence.empty()
-        return TokenSequence.concat([self.tasks[row.task].prompt, *row.hist])
+        return TokenSequence.concat([self.tasks[row.task].prompt, *(p for u in row.hist for p in u)])
 
     def _row(self, r: int) -> _Row:
         if not 0 <= r < self.batch_size:
@@ -267,9 +270,7 @@ class BatchedPolicy:
         """One forward over every row's chunk ``[pending token, observation, '|']``, left-padded so each row's
         newest token sits in the last column; returns the first action token's logits (B, V), or with parallel
         sampling the logits of all A action tokens (B, A, V). :meth:`_append_actions` sets the next ``pending``."""
-        chunks = [
-            TokenSequence.concat([self.rows[r].pending, obs[r]]) if r in obs else None for r in range(self.batch_size)
-        ]
+        chunks = [[self.rows[r].pending, obs[r]] if r in obs else None for r in range(self.batch_size)]
         if not self.parallel:
             return self._forward(left_padded_batch(chunks), cache=self.cache, logits="last")
         n_act = [self.tasks[self.rows[r].task].n_act if r in obs else 0 for r in range(self.batch_size)]
@@ -314,13 +315,14 @@ class BatchedPolicy:
         for key in sorted({self.rows[r].task for r in rows}):
             t = self.tasks[key]
             group = [r for r in rows if self.rows[r].task == key]
-            decoded = t.spec.decode_action(tokens[group, : t.n_act].numpy())
-            for i, r in enumerate(group):
+            ids = tokens[group, : t.n_act].numpy()
+            decoded = t.spec.decode_action(ids)
+            acts = action_sequences(t.spec, ids, [self.rows[r].steps for r in group])
+            for i, (r, act) in enumerate(zip(group, acts)):
                 row = self.rows[r]
                 o = obs[r][: len(obs[r]) - t.n_act] if self.parallel else obs[r]  # without the placeholders
-                act = action_sequence(t.spec, tokens[r, : t.n_act].numpy(), timestep=row.steps)
-                row.hist.append(TokenSequence.concat([o, act]))
-                row.hist_tokens += len(row.hist[-1])
+                row.hist.append((o, act))
+                row.hist_tokens += len(o) + len(act)
                 row.pending = act[t.n_act - 1 :] if not self.parallel and t.n_act == a_max else TokenSequence.empty()
                 row.steps += 1
                 actions[r] = index_tree(decoded, i)
@@ -341,7 +343,7 @@ class BatchedPolicy:
                 continue
             target = max(p + need, int(p + self.overflow_keep * (self.max_context - p)))
             while size > target and row.hist:
-                n = len(row.hist.popleft())
+                n = sum(map(len, row.hist.popleft()))
                 size -= n
                 row.hist_tokens -= n
             if size > self.max_context:
@@ -374,8 +376,10 @@ class BatchedPolicy:
         redo = [r for r in cut if self.rows[r].hist]
         if not redo:
             return out
-        hist = [TokenSequence.concat(list(self.rows[r].hist)) for r in redo]
-        sub = self._new_cache(len(redo), max(out[r][0].shape[2] for r in redo) + max(map(len, hist)))
+        hist = [[p for u in self.rows[r].hist for p in u] for r in redo]
+        sub = self._new_cache(
+            len(redo), max(out[r][0].shape[2] for r in redo) + max(self.rows[r].hist_tokens for r in redo)
+        )
         for i, r in enumerate(redo):
             sub.write_row(i, *out[r])
         self._forward(left_padded_batch(hist), cache=sub, logits="none")

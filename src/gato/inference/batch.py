@@ -20,13 +20,14 @@ def padding(n: int) -> TokenSequence:
     return TokenSequence.from_tokens(np.zeros(n, np.int32), kind=C.KIND_SEPARATOR)
 
 
-def left_padded_batch(chunks: list[TokenSequence | None], *, targets: list[int] | None = None) -> dict:
-    """Batch dict of ``chunks`` (None = nothing for that row) left-padded to the longest, with ``valid``.
+def left_padded_batch(chunks: list, *, targets: list[int] | None = None) -> dict:
+    """Batch dict of ``chunks`` (per row a :class:`TokenSequence`, a list of them read as their concatenation,
+    or None = nothing) left-padded to the longest, with ``valid``.
 
     ``targets[b]``: mark the last ``targets[b]`` tokens of row ``b`` as loss targets, so the model's
     ``logits='targets'`` returns the logits that predict them (parallel action sampling); every other
     ``loss_mask`` is cleared."""
-    lengths = [len(c) if c is not None else 0 for c in chunks]
+    lengths = [0 if c is None else len(c) if isinstance(c, TokenSequence) else sum(map(len, c)) for c in chunks]
     t = max(max(lengths), 1)
     batch = fill_batch(chunks, t, [t - n for n in lengths], train=False, pad_kind=C.KIND_SEPARATOR)
     valid = batch["valid"]

@@ -110,7 +110,7 @@ def collate(seqs: list[TokenSequence], seq_len: int, *, train: bool, rng: np.ran
 
 
 def fill_batch(
-    seqs: list[TokenSequence | None],
+    seqs: list,
     seq_len: int,
     starts: list[int],
     *,
@@ -119,8 +119,9 @@ def fill_batch(
     pad_kind: int = 0,
 ) -> dict:
     """The batch dict of :func:`collate` with row ``i``'s tokens at columns ``[starts[i], starts[i] + len)``
-    (None: an empty row) and padding everywhere else: id 0 of kind ``pad_kind``, no loss, the shared position.
-    Rows are written in place, so left-padded deployment batches build no padding sequences."""
+    and padding everywhere else: id 0 of kind ``pad_kind``, no loss, the shared position. ``seqs[i]`` is a
+    :class:`TokenSequence`, a list of them (written one after another, as their concatenation) or None (an empty
+    row). Rows are written in place, so deployment batches build neither padding nor concatenated sequences."""
     import torch
 
     b = len(seqs)
@@ -134,16 +135,18 @@ def fill_batch(
     cols = np.zeros((b, seq_len, 2), np.int64)
     rows[..., 1] = cols[..., 1] = 1
     patches = []
-    for i, (s, a) in enumerate(zip(seqs, starts)):
-        if s is None or not len(s):
-            continue
-        e = a + len(s)
-        tokens[i, a:e], kind[i, a:e], is_action[i, a:e] = s.tokens, s.kind, s.is_action
-        loss_mask[i, a:e], obs_pos[i, a:e], valid[i, a:e] = s.loss_mask, s.obs_pos, True
-        rows[i, a:e], cols[i, a:e] = s.patch_rows, s.patch_cols
-        img = s.patch_index[s.patch_index >= 0]
-        if img.size:
-            patches.append(s.patches[img])
+    for i, (row, a) in enumerate(zip(seqs, starts)):
+        for s in () if row is None else (row,) if isinstance(row, TokenSequence) else row:
+            if not len(s):
+                continue
+            e = a + len(s)
+            tokens[i, a:e], kind[i, a:e], is_action[i, a:e] = s.tokens, s.kind, s.is_action
+            loss_mask[i, a:e], obs_pos[i, a:e], valid[i, a:e] = s.loss_mask, s.obs_pos, True
+            rows[i, a:e], cols[i, a:e] = s.patch_rows, s.patch_cols
+            img = s.patch_index[s.patch_index >= 0]
+            if img.size:
+                patches.append(s.patches[img])
+            a = e
     is_image = kind == KIND_IMAGE
     if patches or train:  # training draws positions for every batch, so its rng stream is independent of images
         rng = rng if rng is not None else np.random.default_rng()
