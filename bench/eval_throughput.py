@@ -13,7 +13,9 @@ The model has random weights (greedy CartPole episodes then last ~10 steps) and 
 run in worker processes (:class:`ProcessEnvPool`, started before timing). Results are checked identical
 across batch sizes of one precision (episode i always uses seed i). ``--precisions`` defaults to ``auto``
 (``gato eval``'s default: bf16 autocast with bf16 KV caches where the device runs bf16 natively, else fp32);
-``--precisions fp32 bf16`` times both. The last stdout line is one JSON object.
+``--precisions fp32 bf16`` times both. ``--repeats N`` times every batch size N times in turn and reports
+the median; ``--envs-per-worker E`` puts E of a batch's environments in each worker process (``gato eval
+--envs-per-worker``; one env at a time always has one worker). The last stdout line is one JSON object.
 """
 
 from __future__ import annotations
@@ -79,6 +81,19 @@ def main() -> None:
         "control/Pendulum-v1, every episode has this length: stepping, not start-up, is measured)",
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
+    p.add_argument(
+        "--envs-per-worker",
+        type=int,
+        default=1,
+        help="environments per worker process when batching (gato eval --envs-per-worker; 1 env at a time has one)",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="time every batch size this many times, in turn, and report the median (a shared machine's load "
+        "then hits every batch size alike)",
+    )
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
     resolved = [bench_precision(prec, args.device) for prec in args.precisions]
@@ -108,28 +123,38 @@ def main() -> None:
         prompt = expert_prompt(task, spec, args.prompt_tokens, tok) if task.make_expert else None
         cap = min(task.max_episode_steps, args.max_steps or task.max_episode_steps)
         tasks.append(EvalTask(tid, TaskContext(spec, prompt, tok), cap, 600.0, task.success_key))
-    runs, reference = {}, {}
+    if args.repeats < 1 or args.envs_per_worker < 1:
+        p.error("--repeats and --envs-per-worker must be >= 1")
+    runs, reference, walls = {}, {}, {}
     for prec in args.precisions:
+        for _ in range(args.repeats):
+            for k in args.batches:
+                epw = 1 if k == 1 else args.envs_per_worker
+                with ProcessEnvPool(-(-k // epw), epw) as pool:
+                    t0 = time.perf_counter()
+                    res = evaluate_policy(
+                        model,
+                        tasks,
+                        episodes=args.episodes,
+                        batch_size=k,
+                        max_context=args.max_context,
+                        pool=pool,
+                        precision=prec,
+                    )
+                    walls.setdefault((prec, k), []).append(time.perf_counter() - t0)
+                summary = {t: [(r.status, r.episode_return, r.length) for r in v] for t, v in res.items()}
+                reference.setdefault(prec, summary)
+                if reference.setdefault((prec, k), summary) != summary:  # repeats replay the same episodes
+                    raise RuntimeError(f"{prec} batch {k}: a repeat gave other episodes than the first run")
         for k in args.batches:
-            with ProcessEnvPool(k) as pool:
-                t0 = time.perf_counter()
-                res = evaluate_policy(
-                    model,
-                    tasks,
-                    episodes=args.episodes,
-                    batch_size=k,
-                    max_context=args.max_context,
-                    pool=pool,
-                    precision=prec,
-                )
-                wall = time.perf_counter() - t0
-            summary = {t: [(r.status, r.episode_return, r.length) for r in v] for t, v in res.items()}
-            reference.setdefault(prec, summary)
-            n_eps = sum(len(v) for v in res.values())
-            steps = sum(r.length for v in res.values() for r in v)
+            wall, summary = float(np.median(walls[(prec, k)])), reference[(prec, k)]
+            n_eps = sum(len(v) for v in summary.values())
+            steps = sum(length for v in summary.values() for _, _, length in v)
             runs[f"{prec}/{k}"] = {
                 "precision": prec,
                 "batch": k,
+                "envs_per_worker": 1 if k == 1 else args.envs_per_worker,
+                "wall_s_each": [round(w, 3) for w in walls[(prec, k)]],
                 "episodes": n_eps,
                 "env_steps": steps,
                 "wall_s": round(wall, 3),
@@ -155,6 +180,7 @@ def main() -> None:
         "prompt_tokens": [len(t.context.prompt) if t.context.prompt is not None else 0 for t in tasks],
         "max_context": args.max_context,
         "max_steps": args.max_steps,
+        "repeats": args.repeats,
         "device": args.device,
         "precision_reasons": reasons,
         "runs": runs,
