@@ -6,7 +6,9 @@ the mixture, with the output over all 32,000 text ids and over the tokenizer's (
 Every batch is drawn by the project's ``MixtureSampler`` (packed windows, the demo's text and vision weights for
 the mixture); both models start from the same weights. The step time follows the number of loss targets (each
 pays for the output layer and the softmax over the vocabulary), which is what leaving out the ids no tokenizer
-piece has saves. The last stdout line is one JSON object with the figures and the machine.
+piece has saves. ``--compile`` adds the tokenizer-ids model with its blocks compiled
+(:func:`gato.train.compiling.compile_blocks`, what ``gato train`` runs on ``tiny`` and ``small``). The models'
+steps alternate. The last stdout line is one JSON object with the figures and the machine.
 """
 
 from __future__ import annotations
@@ -25,22 +27,28 @@ from gato.tokenizers.text import TextTokenizer
 from gato.train.optim import build_optimizer
 
 
-def time_steps(model, sampler, steps: int, precision: str) -> tuple[float, float]:
-    """Median seconds of ``steps`` training steps (after 2 warm-up steps) and the mean targets per batch."""
-    opt = build_optimizer(model, finetune=False, lr=1e-4, weight_decay=0.1)
-    times, targets = [], []
+def time_steps(models: dict, make_sampler, steps: int, precision: str) -> dict[str, tuple[float, float]]:
+    """Per model: median seconds of ``steps`` training steps (after 2 warm-up steps) and the mean targets per
+    batch. Each model draws the same batches from its own sampler; the models' steps alternate, so a shared
+    machine's load hits them alike."""
+    runs = {
+        k: (m, build_optimizer(m, finetune=False, lr=1e-4, weight_decay=0.1), make_sampler()) for k, m in models.items()
+    }
+    times: dict[str, list[float]] = {k: [] for k in models}
+    targets: dict[str, list[int]] = {k: [] for k in models}
     for i in range(steps + 2):
-        batch = sampler.next_batch()
-        t0 = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-            out = model(batch)
-        opt.zero_grad(set_to_none=True)
-        out.loss.backward()
-        opt.step()
-        if i >= 2:
-            times.append(time.perf_counter() - t0)
-            targets.append(out.num_targets)
-    return sorted(times)[len(times) // 2], sum(targets) / len(targets)
+        for k, (model, opt, sampler) in runs.items():
+            batch = sampler.next_batch()
+            t0 = time.perf_counter()
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                out = model(batch)
+            opt.zero_grad(set_to_none=True)
+            out.loss.backward()
+            opt.step()
+            if i >= 2:
+                times[k].append(time.perf_counter() - t0)
+                targets[k].append(out.num_targets)
+    return {k: (sorted(times[k])[len(times[k]) // 2], sum(targets[k]) / len(targets[k])) for k in models}
 
 
 def main() -> None:
@@ -51,6 +59,11 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=10, help="timed steps per domain and model")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="also time the tokenizer-ids model with its blocks compiled (what gato train runs on tiny now)",
+    )
     args = p.parse_args()
     precision, why = bench_precision(args.precision, "cpu")
     torch.set_num_threads(args.threads)
@@ -63,17 +76,34 @@ def main() -> None:
     full = GatoModel(get_preset("tiny", zero_action_inputs=True)).train()
     live = GatoModel(full.config.replace(text_vocab_size=max(1024, tok.vocab_size))).train()
     live.load_state_dict(full.state_dict())
+    models = {"all_text_ids": full, "tokenizer_text_ids": live}
+    compile_s = None
+    if args.compile:
+        import copy
+
+        from gato.train.compiling import compile_blocks
+
+        autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16")
+        models["compiled"] = copy.deepcopy(live)
+        compile_s = compile_blocks(models["compiled"], args.batch_size, args.seq_len, autocast)
+        if compile_s is None:
+            raise SystemExit("step_by_domain: --compile: compilation failed on this machine (see the warning)")
     rows = {}
     for name, weights in mixes.items():
         row = {}
-        for label, model in (("all_text_ids", full), ("tokenizer_text_ids", live)):
-            s, n = time_steps(model, MixtureSampler([args.data], domain_weights=weights, **kw), args.steps, precision)
+        timed = time_steps(
+            models, lambda w=weights: MixtureSampler([args.data], domain_weights=w, **kw), args.steps, precision
+        )
+        for label, (s, n) in timed.items():
             row[f"{label}_step_s"], row["targets"] = round(s, 3), round(n, 1)
         row["speedup"] = round(row["all_text_ids_step_s"] / row["tokenizer_text_ids_step_s"], 2)
+        if args.compile:
+            row["compile_speedup"] = round(row["tokenizer_text_ids_step_s"] / row["compiled_step_s"], 2)
         rows[name] = row
         print(
             f"{name:10s} {row['targets']:7.1f} targets/batch: all 32,000 text ids {row['all_text_ids_step_s']:.3f} s, "
-            f"the tokenizer's {tok.vocab_size:,} {row['tokenizer_text_ids_step_s']:.3f} s ({row['speedup']:.2f}x)",
+            f"the tokenizer's {tok.vocab_size:,} {row['tokenizer_text_ids_step_s']:.3f} s ({row['speedup']:.2f}x)"
+            + (f", compiled {row['compiled_step_s']:.3f} s ({row['compile_speedup']:.2f}x)" if args.compile else ""),
             flush=True,
         )
     print(
@@ -87,6 +117,7 @@ def main() -> None:
                 "precision_reason": why,
                 "tokenizer_vocab_size": tok.vocab_size,
                 "timed_steps": args.steps,
+                "compile_s": compile_s,
                 "domains": rows,
                 "machine": machine_info(),
             }
