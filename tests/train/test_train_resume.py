@@ -71,3 +71,13 @@ def test_max_minutes_stops_early_with_a_checkpoint_and_resume_continues(tmp_path
     assert [h["step"] for h in rest] == [2, 3]
     with pytest.raises(ValueError, match="--max-minutes -1: must be >= 0"):
         TrainConfig(out=str(out), preset="debug", max_minutes=-1).resolved()
+
+
+def test_compiled_blocks_resume_repeats_the_uninterrupted_run_exactly(tmp_path):
+    """gato.train.compiling: the warm-up draws no random numbers, and the compiled stochastic depth and dropout
+    draw theirs from the checkpointed generator."""
+    full = train(_cfg(tmp_path / "a", steps=30, save_every=10, compile=True), _sampler())
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        train(_cfg(tmp_path / "b", steps=30, save_every=10, compile=True), _sampler(CrashingSampler, crash_at=15))
+    resumed = train(_cfg(tmp_path / "b", steps=30, save_every=10, compile=True, resume=True), _sampler())
+    assert [h["loss"] for h in resumed] == [h["loss"] for h in full[10:]]
