@@ -125,7 +125,7 @@ def main() -> None:
         tasks.append(EvalTask(tid, TaskContext(spec, prompt, tok), cap, 600.0, task.success_key))
     if args.repeats < 1 or args.envs_per_worker < 1:
         p.error("--repeats and --envs-per-worker must be >= 1")
-    runs, reference, walls = {}, {}, {}
+    runs, reference, walls, episodes = {}, {}, {}, {}  # reference: each precision's first batch size
     for prec in args.precisions:
         for _ in range(args.repeats):
             for k in args.batches:
@@ -144,10 +144,10 @@ def main() -> None:
                     walls.setdefault((prec, k), []).append(time.perf_counter() - t0)
                 summary = {t: [(r.status, r.episode_return, r.length) for r in v] for t, v in res.items()}
                 reference.setdefault(prec, summary)
-                if reference.setdefault((prec, k), summary) != summary:  # repeats replay the same episodes
+                if episodes.setdefault((prec, k), summary) != summary:  # repeats replay the same episodes
                     raise RuntimeError(f"{prec} batch {k}: a repeat gave other episodes than the first run")
         for k in args.batches:
-            wall, summary = float(np.median(walls[(prec, k)])), reference[(prec, k)]
+            wall, summary = float(np.median(walls[(prec, k)])), episodes[(prec, k)]
             n_eps = sum(len(v) for v in summary.values())
             steps = sum(length for v in summary.values() for _, _, length in v)
             runs[f"{prec}/{k}"] = {

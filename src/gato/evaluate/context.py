@@ -13,7 +13,7 @@ import torch
 
 from gato.inference.batch import left_padded_batch, padding, token_batch  # noqa: F401 (re-exported)
 from gato.tokenizers.sequence import TokenSequence
-from gato.tokenizers.spec import KINDS, TimestepSpec, flatten_dict
+from gato.tokenizers.spec import TimestepSpec, flatten_dict
 
 
 @dataclass
@@ -95,7 +95,7 @@ def action_sequence(spec: TimestepSpec, tokens, *, timestep: int = -1) -> TokenS
     and ``loss_mask`` set."""
     tok = np.asarray(tokens, np.int64).reshape(-1)
     seq = TokenSequence.from_tokens(tok, kind=0, loss=True, is_action=True)
-    kinds = np.concatenate([np.full(f.size, KINDS[f.kind]) for f in spec.action_fields])
+    kinds = spec.action_kinds()
     if len(tok) > len(kinds):
         raise ValueError(f"{len(tok)} action tokens for an action of {len(kinds)}")
     seq.kind[:] = kinds[: len(tok)]  # a prefix of the action while it is being sampled
@@ -108,13 +108,13 @@ def action_sequences(spec: TimestepSpec, tokens, timesteps) -> list[TokenSequenc
     gives one by one, built in one vectorized call."""
     tok = np.asarray(tokens, np.int64)
     g, a = tok.shape
-    kinds = np.concatenate([np.full(f.size, KINDS[f.kind]) for f in spec.action_fields])
+    kinds = spec.action_kinds()
     if a != len(kinds):
         raise ValueError(f"{a} action tokens for an action of {len(kinds)}")
     seq = TokenSequence.from_tokens(tok.reshape(-1), kind=0, loss=True, is_action=True)
     seq.kind[:] = np.tile(kinds, g)
     seq.timestep[:] = np.repeat(np.asarray(timesteps, np.int32), a)
-    return [seq] if g == 1 else [seq[i * a : (i + 1) * a] for i in range(g)]
+    return [seq[i * a : (i + 1) * a] for i in range(g)]
 
 
 def split_targets(logits, order, counts, width: int, n_rows: int) -> torch.Tensor:

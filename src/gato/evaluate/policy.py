@@ -53,7 +53,7 @@ from gato.inference.batch import left_padded_batch, token_batch
 from gato.inference.sampling import DECODES, sample_restricted
 from gato.tokenizers.constants import CONTINUOUS_OFFSET
 from gato.tokenizers.sequence import TokenSequence
-from gato.tokenizers.spec import KINDS, TimestepSpec
+from gato.tokenizers.spec import TimestepSpec
 
 
 class _Task:
@@ -66,7 +66,7 @@ class _Task:
         lo, hi = ctx.spec.action_token_ranges()
         self.lo, self.hi, self.n_act = torch.from_numpy(lo), torch.from_numpy(hi), len(lo)
         self.lo_ids, self.hi_ids = lo.tolist(), hi.tolist()  # per-step lookups: ints, not tensor indexing
-        self.kinds = torch.tensor([KINDS[f.kind] for f in ctx.spec.action_fields for _ in range(f.size)])
+        self.kinds = torch.from_numpy(ctx.spec.action_kinds())
         # parallel sampling's A placeholder action tokens at timestep 0 (ids ignored: zeroed action inputs)
         self.placeholders = action_sequence(ctx.spec, lo, timestep=0)
         self.kv: tuple[torch.Tensor, torch.Tensor] | None = None
@@ -76,7 +76,12 @@ class _Row:
     """One environment's episode: the whole timesteps of its window and what the cache holds of them."""
 
     def __init__(self):
-        self.task: str | None = None
+        self.clear(None)
+        self.gen: torch.Generator | None = None
+
+    def clear(self, task: str | None) -> None:
+        """An empty episode of ``task`` (None: the row is idle)."""
+        self.task = task
         # whole timesteps of the episode kept in the window, each as its pieces (observation, action): joined
         # only when a window is rebuilt, not every step
         self.hist: deque[tuple[TokenSequence, ...]] = deque()
@@ -84,7 +89,6 @@ class _Row:
         self.pending = TokenSequence.empty()  # tokens of the window not yet in the cache
         self.stale = True  # the cache holds nothing valid for this row
         self.steps = 0
-        self.gen: torch.Generator | None = None
 
 
 class BatchedPolicy:
@@ -176,8 +180,7 @@ class BatchedPolicy:
         rows = range(self.batch_size) if rows is None else list(rows)
         for i, r in enumerate(rows):
             row = self._row(r)
-            row.task, row.hist, row.pending, row.stale, row.steps = task, deque(), TokenSequence.empty(), True, 0
-            row.hist_tokens = 0
+            row.clear(task)
             if seeds is not None:
                 s = int(seeds[i])
             else:
@@ -190,7 +193,7 @@ class BatchedPolicy:
         rows = list(rows)
         for r in rows:
             row = self._row(r)
-            row.task, row.hist, row.pending, row.stale, row.hist_tokens = None, deque(), TokenSequence.empty(), True, 0
+            row.clear(None)
         if self.cache is not None and rows:
             self.cache.reset_rows(torch.tensor(rows))  # idle rows hold no keys (compaction frees their slots)
 

@@ -174,6 +174,10 @@ class TimestepSpec:
                 hi += list(np.broadcast_to(np.asarray(f.nvec), (f.size,)))
         return np.asarray(lo, np.int64), np.asarray(hi, np.int64)
 
+    def action_kinds(self) -> np.ndarray:
+        """Token kind (``KINDS``) of each action token, shape (num_action_tokens,)."""
+        return np.concatenate([np.full(f.size, KINDS[f.kind], np.int64) for f in self.action_fields])
+
     # ---- tokenization ---------------------------------------------------------------------------------
     def _field_tokens(self, f: FieldSpec, values, t: int, text_tokenizer):
         """Tokens of one field for T timesteps: (flat tokens, lengths (T,), kind, uint8 patches or None)."""
@@ -287,8 +291,7 @@ class TimestepSpec:
         if act is not None and n_act:
             idx = (sep[:, None] + 1 + np.arange(n_act)).reshape(-1)
             seq.tokens[idx] = act.reshape(-1)
-            kinds = np.concatenate([np.full(f.size, KINDS[f.kind]) for f in self.action_fields])
-            seq.kind[idx] = np.tile(kinds, t)
+            seq.kind[idx] = np.tile(self.action_kinds(), t)
             seq.is_action[idx] = seq.loss_mask[idx] = True
         if patch_chunks:
             seq.patches = np.concatenate(patch_chunks)

@@ -24,7 +24,7 @@ def compile_blocks(model: GatoModel, batch_size: int, seq_len: int, autocast) ->
     every block eager again) if it failed."""
     cfg, device = model.config, next(model.parameters()).device
     blocks = list(model.blocks)
-    t0 = time.perf_counter()
+    t0, was_training = time.perf_counter(), model.training
     try:
         for block in blocks:
             block.compile(dynamic=False)
@@ -34,14 +34,12 @@ def compile_blocks(model: GatoModel, batch_size: int, seq_len: int, autocast) ->
             if cfg.rope:
                 pos = torch.arange(seq_len, device=device).expand(batch_size, seq_len)
                 rot = rotary_tables(pos, cfg.head_dim, cfg.rope_base)
-            was_training = model.training
             model.train()
             with autocast:
                 h = x
                 for i, block in enumerate(blocks):
                     h = block(h, None, i, None, rot)
             h.float().sum().backward()
-            model.train(was_training)
     except Exception as e:  # noqa: BLE001 - any backend failure means: train eager
         for block in blocks:
             block._compiled_call_impl = None  # what nn.Module.compile set: calls go to forward again
@@ -50,6 +48,7 @@ def compile_blocks(model: GatoModel, batch_size: int, seq_len: int, autocast) ->
         warnings.warn(f"--compile: compilation failed ({type(e).__name__}: {first}); training eager", stacklevel=2)
         return None
     finally:
+        model.train(was_training)
         for p in model.parameters():
             p.grad = None
     return time.perf_counter() - t0
