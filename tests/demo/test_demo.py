@@ -17,6 +17,7 @@ def test_short_demo_end_to_end(tmp_path):
         tasks=("control/CartPole-v1", "sokoban/Sokoban-6x6-1box"),
         episodes=3,
         eval_episodes=2,
+        batch_size=2,  # not the debug preset's 4: the demo passes its own batch size on to gato train
         text_sources="python-docs",
     )
     report = run_demo(cfg)
@@ -37,6 +38,7 @@ def test_short_demo_end_to_end(tmp_path):
     # on the clock the step count depends on the machine's load; the warm-up ends at 5% of the budget at the latest
     assert steps[-1] >= 4
     assert json.loads((latest / "config.json").read_text())["zero_action_inputs"]  # the demo's recipe
+    assert json.loads((latest / "trainer_state.json").read_text())["train_config"]["batch_size"] == 2
     assert {"collect", "train (first half)", "train (resumed, second half)", "evaluate"} <= set(cfg.timings)
     lrs = [json.loads(line)["lr"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
     peak = lrs.index(max(lrs))  # on the clock: the learning rate only falls after its warm-up
@@ -57,6 +59,7 @@ def test_short_demo_end_to_end(tmp_path):
         ({"preset": "nosuch"}, "--preset 'nosuch': must be one of debug, "),
         ({"text_sources": "shakespeare,bogus"}, r"--text-sources: unknown \['bogus'\]"),
         ({"eval_episodes": -1}, "--eval-episodes -1: must be >= 0"),
+        ({"batch_size": -2}, "--batch-size -2: must be >= 0"),
         ({"tasks": ("control/NoSuch-v0",)}, "matches no task"),
         ({"minutes": 0}, "--minutes 0: must be > 0"),
         ({"precision": "fp16"}, "--precision 'fp16': must be 'auto', 'bf16' or 'fp32'"),

@@ -54,6 +54,11 @@ class DemoConfig:
     text_sources: str = option(
         "shakespeare,python-docs,python-code", "text corpora of the vision-language stage (see gato.vl.corpus)"
     )
+    batch_size: int = option(
+        0,
+        "sequences per training step (gato train --batch-size; 0: DEMO_BATCH_SIZE, fewer than the preset's 8 because "
+        "at the demo's budget the number of updates, not the tokens per update, decides)",
+    )
     seed: int = option(0, "seed of collection, training and evaluation")
     precision: str = option(
         "auto",
@@ -98,6 +103,10 @@ TRAIN_SHARE = 0.75
 (a 30-minute demo on a 2-core AMX Xeon evaluated in 151 s, an eighth of what remained after collection)."""
 BABYAI_EPISODE_FACTOR = 10
 DEMO_SEQ_LEN = 512
+DEMO_BATCH_SIZE = 4
+"""Sequences per training step. Half the preset's 8: on a 2-core AMD EPYC (fp32) the same 21.1 minutes trained 2,119
+steps of 4 x 512 tokens against 945 of 8 x 512 (about the same tokens per second) and the IQM rose from 5.7 to 23.1
+(docs/results.md, *The demo's batch size*)."""
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
 """What a demo directory holds (``calibration``: a timing run's directory, which older demos wrote): ``--fresh``
 deletes a directory only when it holds nothing else."""
@@ -117,6 +126,7 @@ def validate(cfg: DemoConfig) -> None:
             ("--preset", cfg.preset, cfg.preset in PRESET_DEFAULTS, f"one of {', '.join(PRESET_DEFAULTS)}"),
             ("--episodes", cfg.episodes, cfg.episodes >= 0, ">= 0 (0: scaled to the budget)"),
             ("--eval-episodes", cfg.eval_episodes, cfg.eval_episodes >= 0, ">= 0 (0: scaled to the budget)"),
+            ("--batch-size", cfg.batch_size, cfg.batch_size >= 0, f">= 0 (0: {DEMO_BATCH_SIZE})"),
             ("--precision", cfg.precision, cfg.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
         ]
     )
@@ -196,6 +206,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         cfg.precision,
         "--seq-len",
         str(DEMO_SEQ_LEN),
+        "--batch-size",
+        str(cfg.batch_size or DEMO_BATCH_SIZE),
         "--domain-weights",
         "text=0.5",
         "vision=0.5",

@@ -1,0 +1,19 @@
+#!/bin/bash
+# The demo's training and evaluation on make demo's data, with one setting changed (EXTRA, e.g. "--batch-size 4").
+# Run from the repository root after make demo: D is its data, W the run directory, M the demo's training minutes.
+set -e
+D=${D:-demo/data}
+W=${W:?set W to the run directory}
+M=${M:?set M to the demo training minutes (report.md)}
+EXTRA=${EXTRA:-}
+TASKS="babyai/BabyAI-GoToRedBallGrey-v0 babyai/BabyAI-GoToRedBall-v0 babyai/BabyAI-GoToLocal-v0 metaworld/reach-v3
+metaworld/button-press-topdown-v3 metaworld/drawer-close-v3 control/CartPole-v1 control/MountainCar-v0
+control/LunarLander-v3 sokoban/Sokoban-6x6-1box sokoban/Sokoban-7x7-2box"
+if [ ! -f $W/model.safetensors ] && [ ! -d $W/eval ]; then
+  .venv/bin/gato train --preset tiny --data $D --seed 0 --tokenizer $D/tokenizer/tokenizer.model --log-every 5 \
+    --num-threads 2 --precision auto --seq-len 512 --domain-weights text=0.5 vision=0.5 --zero-action-inputs \
+    --out $W --steps 10000000 --schedule time --max-minutes $M --save-every 100 --resume --no-progress $EXTRA \
+    2>&1 | grep -v Location | tail -3
+fi
+.venv/bin/gato eval --checkpoint $W --tasks $TASKS --episodes 10 --data $D --out $W/eval --batch 32 \
+  --envs-per-worker 4 --seed 2000000000 --precision auto 2>&1 | grep -v -E "Location|it/s\]|ep/s\]|%\|" | tail -30
