@@ -6,9 +6,7 @@ D=${D:-demo/data}
 W=${W:?set W to the run directory}
 M=${M:?set M to the demo training minutes (report.md)}
 EXTRA=${EXTRA:-}
-TASKS="babyai/BabyAI-GoToRedBallGrey-v0 babyai/BabyAI-GoToRedBall-v0 babyai/BabyAI-GoToLocal-v0 metaworld/reach-v3
-metaworld/button-press-topdown-v3 metaworld/drawer-close-v3 control/CartPole-v1 control/MountainCar-v0
-control/LunarLander-v3 sokoban/Sokoban-6x6-1box sokoban/Sokoban-7x7-2box"
+TASKS=$(.venv/bin/python -c "from gato.demo.pipeline import DEFAULT_TASKS; print(' '.join(DEFAULT_TASKS))")
 if [ ! -f $W/model.safetensors ] && [ ! -d $W/eval ]; then
   .venv/bin/gato train --preset tiny --data $D --seed 0 --tokenizer $D/tokenizer/tokenizer.model --log-every 5 \
     --num-threads 2 --precision auto --seq-len 512 --domain-weights text=0.5 vision=0.5 --zero-action-inputs \

@@ -35,6 +35,12 @@ DEFAULT_TASKS = (
 )
 
 
+DEMO_BATCH_SIZE = 4
+"""Sequences per training step. Half the preset's 8: on a 2-core AMD EPYC (fp32) the same 21.1 minutes trained 2,119
+and 1,868 steps of 4 x 512 tokens (two seeds) against 945 of 8 x 512, at about the same tokens per second, and scored
+IQM 23.1 and 15.8 against 5.7 (docs/results.md, *On an AMD EPYC (fp32), and the demo's batch size*)."""
+
+
 @dataclass
 class DemoConfig:
     """Options of ``gato demo``."""
@@ -56,8 +62,8 @@ class DemoConfig:
     )
     batch_size: int = option(
         0,
-        "sequences per training step (gato train --batch-size; 0: DEMO_BATCH_SIZE, fewer than the preset's 8 because "
-        "at the demo's budget the number of updates, not the tokens per update, decides)",
+        f"sequences per training step (gato train --batch-size; 0: {DEMO_BATCH_SIZE}, fewer than the preset's 8 "
+        "because at the demo's budget the number of updates, not the tokens per update, decides)",
     )
     seed: int = option(0, "seed of collection, training and evaluation")
     precision: str = option(
@@ -103,10 +109,6 @@ TRAIN_SHARE = 0.75
 (a 30-minute demo on a 2-core AMX Xeon evaluated in 151 s, an eighth of what remained after collection)."""
 BABYAI_EPISODE_FACTOR = 10
 DEMO_SEQ_LEN = 512
-DEMO_BATCH_SIZE = 4
-"""Sequences per training step. Half the preset's 8: on a 2-core AMD EPYC (fp32) the same 21.1 minutes trained 2,119
-steps of 4 x 512 tokens against 945 of 8 x 512 (about the same tokens per second) and the IQM rose from 5.7 to 23.1
-(docs/results.md, *The demo's batch size*)."""
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
 """What a demo directory holds (``calibration``: a timing run's directory, which older demos wrote): ``--fresh``
 deletes a directory only when it holds nothing else."""
