@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from gato.demo.pipeline import DemoConfig, run_demo, validate
+from gato.demo.pipeline import MIN_EVAL_S, DemoConfig, run_demo, validate
 from gato.train.checkpoint import latest_checkpoint
 from gato.utils.precision import resolve_precision
 
@@ -40,6 +40,7 @@ def test_short_demo_end_to_end(tmp_path):
     assert json.loads((latest / "config.json").read_text())["zero_action_inputs"]  # the demo's recipe
     assert json.loads((latest / "trainer_state.json").read_text())["train_config"]["batch_size"] == 2
     assert {"collect", "train (first half)", "train (resumed, second half)", "evaluate"} <= set(cfg.timings)
+    assert info["config"]["max_minutes"] >= MIN_EVAL_S / 60  # the evaluation's deadline: what the budget left
     lrs = [json.loads(line)["lr"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
     peak = lrs.index(max(lrs))  # on the clock: the learning rate only falls after its warm-up
     assert lrs[-1] < max(lrs) and all(a >= b for a, b in zip(lrs[peak:], lrs[peak + 1 :]))
@@ -79,3 +80,31 @@ def test_fresh_deletes_only_a_demo_directory(tmp_path):
     with pytest.raises(ValueError, match=r"--fresh would delete .* holds more than a demo \(notes.txt\)"):
         validate(DemoConfig(out=str(tmp_path), fresh=True))
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_the_report_says_when_the_evaluation_reached_its_deadline(tmp_path):
+    from gato.demo.report import write_report as demo_report
+    from gato.evaluate.report import task_summary
+    from gato.evaluate.report import write_report as eval_report
+    from gato.evaluate.runner import EpisodeResult
+
+    def tasks(n):
+        eps = [EpisodeResult("control/CartPole-v1", i, i, "ok", 100.0 + i, 100) for i in range(n)]
+        return {
+            "control/CartPole-v1": task_summary(
+                eps,
+                random_return=20.0,
+                expert_return=500.0,
+                has_success=False,
+                returns_source={"random": "card", "expert": "card"},
+            )
+        }
+
+    cfg = DemoConfig(out=str(tmp_path), timings={"evaluate": 90.0})
+    eval_report(tmp_path / "eval", tasks(4), config={"max_minutes": 1.5, "episodes_not_run": {}})
+    assert "deadline" not in demo_report(tmp_path, cfg, train_minutes=1.0, metrics=[], samples={}).read_text()
+    config = {"max_minutes": 1.5, "episodes_not_run": {"control/CartPole-v1": 6}}
+    eval_report(tmp_path / "eval", tasks(4), config=config)
+    text = demo_report(tmp_path, cfg, train_minutes=1.0, metrics=[], samples={}).read_text()
+    assert "**The evaluation reached its deadline** (`gato eval --max-minutes 1.5`" in text
+    assert "6 episodes were not run or were cut (control/CartPole-v1 6)" in text

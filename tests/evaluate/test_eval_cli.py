@@ -65,6 +65,25 @@ def test_gato_eval_end_to_end(toy_provider, checkpoint, tmp_path, capsys):
     assert "IQM" in capsys.readouterr().out
 
 
+def test_max_minutes_ends_the_rollouts_and_a_rerun_runs_the_rest(toy_provider, checkpoint, tmp_path, capsys):
+    from gato.data.collect import collect_task
+
+    data, out = tmp_path / "data", tmp_path / "out"
+    collect_task("toy/Match-v0", data, episodes=2, random_episodes=2, progress=False)
+    args = ["eval", "--checkpoint", str(checkpoint), "--tasks", "toy/Match-v0", "toy/TorchExpert-v0"]
+    args += ["--episodes", "3", "--out", str(out), "--data", str(data), "--reference-episodes", "2"]
+    assert main([*args, "--max-minutes", "1e-6"]) == 0  # spent before the first round ends
+    info = json.loads((out / "eval_info.json").read_text())
+    assert info["config"]["stopped_at_deadline"] and info["config"]["max_minutes"] == 1e-6
+    assert info["config"]["episodes_not_run"] == {"toy/Match-v0": 3, "toy/TorchExpert-v0": 3}
+    assert all(t["episodes"] == 0 and t["normalized_score"] is None for t in info["tasks"].values())
+    assert "--max-minutes 1e-06 ended the rollouts with 6 of 6 episodes not run or cut" in capsys.readouterr().out
+    assert main(args) == 0  # no deadline: the same --out runs what the deadline left
+    info = json.loads((out / "eval_info.json").read_text())
+    assert not info["config"]["stopped_at_deadline"] and info["config"]["episodes_not_run"] == {}
+    assert [t["episodes"] for t in info["tasks"].values()] == [3, 3]
+
+
 def test_gato_eval_rejects_parallel_actions_without_zero_action_training(toy_provider, checkpoint, tmp_path):
     args = [
         "eval",
@@ -93,6 +112,7 @@ def test_gato_eval_rejects_parallel_actions_without_zero_action_training(toy_pro
         (["--max-context", "0"], "--max-context 0: must be >= 2 tokens"),
         (["--reference-episodes", "-1"], "--reference-episodes -1: must be >= 1"),
         (["--video-episodes", "-1"], "--video-episodes -1: must be >= 0"),
+        (["--max-minutes", "0"], "--max-minutes 0.0: must be > 0 minutes"),
     ],
 )
 def test_bad_eval_settings_are_refused_before_any_work(flags, message, tmp_path):

@@ -140,3 +140,45 @@ def test_ray_backend_matches_the_process_backend(toy_provider, debug_model):
     finally:
         ray.shutdown()
     assert _summary(remote) == _summary(local)
+
+
+def test_a_deadline_cuts_every_task_alike_and_scores_only_whole_episodes(toy_provider, debug_model, monkeypatch):
+    from gato.evaluate import runner
+
+    tasks = _tasks(["toy/Match-v0", "toy/TorchExpert-v0"])
+    rounds = iter(range(10**6))
+    monkeypatch.setattr(runner, "_clock", lambda: next(rounds))  # one tick before the loop, one per round
+    # a 6-step episode finishes in round 7 (its reset's reply, then 6 steps), so a deadline at 7.5 lets the
+    # first round's episodes finish and cuts the next ones, which have just been reset
+    res = evaluate_policy(debug_model, tasks, episodes=4, batch_size=2, seed=0, deadline=7.5)
+    # round by round: episode 0 of both tasks ran first (task by task, Match would have had episodes 0 and 1)
+    assert {k: [(r.index, r.status, r.length) for r in v] for k, v in res.items()} == {
+        "toy/Match-v0": [(0, "ok", 6)],
+        "toy/TorchExpert-v0": [(0, "ok", 6)],
+    }
+    full = evaluate_policy(debug_model, tasks, episodes=4, batch_size=2, seed=0)
+    assert _summary(full)["toy/Match-v0"][0] == _summary(res)["toy/Match-v0"][0]  # the kept episode is the same
+    monkeypatch.setattr(runner, "_clock", lambda: 10**9)
+    start = time.monotonic()
+    gone = evaluate_policy(debug_model, tasks, episodes=4, batch_size=2, seed=0, deadline=0.0)
+    assert gone == {"toy/Match-v0": [], "toy/TorchExpert-v0": []} and time.monotonic() - start < 30
+
+
+def test_a_cut_task_keeps_the_episodes_below_the_first_it_did_not_finish(toy_provider, debug_model, monkeypatch):
+    """Short episodes finish first: scoring those past a cut episode would bias a task towards them."""
+    from gato.evaluate import runner
+
+    tasks = _tasks(["toy/Match-v0", "control/CartPole-v1"])  # CartPole's episodes vary in length (8 to 10 steps)
+    full = _summary(evaluate_policy(debug_model, tasks, episodes=6, batch_size=12, seed=0))
+    dropped = 0
+    for deadline in range(3, 13):
+        rounds, seen = iter(range(10**6)), []
+        monkeypatch.setattr(runner, "_clock", lambda rounds=rounds: next(rounds))
+        res = evaluate_policy(
+            debug_model, tasks, episodes=6, batch_size=12, seed=0, deadline=deadline + 0.5, on_episode=seen.append
+        )
+        for tid, eps in res.items():
+            assert [r.index for r in eps] == list(range(len(eps)))  # a prefix of the episodes
+            assert _summary(res)[tid] == full[tid][: len(eps)]  # the same episodes as the full run's first ones
+        dropped += len(seen) - sum(len(v) for v in res.values())
+    assert dropped > 0  # some cut left a finished episode past an unfinished one, and it was not scored

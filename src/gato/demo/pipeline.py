@@ -107,6 +107,11 @@ def _metrics(run_dir: Path) -> list[dict]:
 TRAIN_SHARE = 0.75
 """Fraction of the budget left after collection that training takes; evaluation and the report get the rest
 (a 30-minute demo on a 2-core AMX Xeon evaluated in 151 s, an eighth of what remained after collection)."""
+REPORT_RESERVE_S = 20.0
+"""Seconds of the budget kept for the stages after the evaluation (vision-language samples, the report): the
+evaluation's deadline (``gato eval --max-minutes``) is what is left of the budget less this."""
+MIN_EVAL_S = 60.0
+"""The evaluation's deadline when the earlier stages left less than this: a demo past its budget still scores."""
 BABYAI_EPISODE_FACTOR = 10
 DEMO_SEQ_LEN = 512
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
@@ -241,7 +246,10 @@ def run_demo(cfg: DemoConfig) -> Path:
         _check(gato(["train", *common, *timed]), "resumed training")
     # one batched forward per step across tasks: rows of different tasks share the model call
     batch = min(32, len(cfg.tasks) * eval_episodes)
+    # the rest of the budget: on a slow host the evaluation runs fewer episodes instead of overrunning --minutes
+    eval_s = max(MIN_EVAL_S, budget_s - (time.perf_counter() - t_start) - REPORT_RESERVE_S)
     with Stage(cfg, "evaluate"):
+        print(f"demo: evaluation deadline {eval_s / 60:.2f} min (the rest of --minutes {cfg.minutes:g})", flush=True)
         # a rerun evaluates the checkpoint it just trained: an earlier run's episode journal is of other weights
         # (gato eval would refuse it), and this evaluation takes minutes, so there is nothing worth resuming
         shutil.rmtree(ev, ignore_errors=True)
@@ -268,6 +276,8 @@ def run_demo(cfg: DemoConfig) -> Path:
                     str(EVAL_SEED_BASE + cfg.seed),
                     "--precision",
                     cfg.precision,
+                    "--max-minutes",
+                    f"{eval_s / 60:.3f}",
                 ]
             ),
             "evaluation",

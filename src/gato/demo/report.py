@@ -34,6 +34,15 @@ def write_report(out: Path, cfg, *, train_minutes: float, metrics: list[dict], s
         "",
         task_table_markdown(info),
     ]
+    cut = info["config"].get("episodes_not_run") or {}
+    if cut:
+        lines += [
+            "",
+            f"**The evaluation reached its deadline** (`gato eval --max-minutes {info['config'].get('max_minutes')}`, "
+            f"the budget left after training): {sum(cut.values())} episodes were not run or were cut "
+            f"({', '.join(f'{k} {v}' for k, v in sorted(cut.items()))}), so those tasks are scored on fewer "
+            "episodes.",
+        ]
     lines += ["", "## Per domain (beside the published scores)", "", domain_table_markdown(info)]
     fig5 = out / "eval" / "figure5.png"
     if fig5.exists():

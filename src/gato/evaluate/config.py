@@ -59,6 +59,12 @@ class SuiteConfig:
         "cap every episode at this many env steps (below a task's own cap, its random/expert returns are "
         "then measured under the same cap instead of read from its card)",
     )
+    max_minutes: float | None = option(
+        None,
+        "wall-clock budget of the whole run, from its start: at its end no episode starts and the running ones "
+        "are dropped unscored (episodes start round by round, so every task keeps about as many; eval_info.json "
+        "records each task's count and episodes_not_run)",
+    )
     backend: str = option("process", "environment workers: processes or Ray actors", choices=("process", "ray"))
     envs_per_worker: int = option(1, "environments per worker process / Ray actor")
     tokenizer: str | None = option(None, "SentencePiece model for text observations (default: the checkpoint's)")
@@ -86,6 +92,7 @@ class SuiteConfig:
             ("--timeout-s", self.timeout_s, self.timeout_s is None or self.timeout_s > 0, "> 0 seconds"),
             ("--max-context", self.max_context, self.max_context is None or self.max_context >= 2, ">= 2 tokens"),
             ("--prompt-tokens", self.prompt_tokens, self.prompt_tokens is None or self.prompt_tokens >= 0, ">= 0"),
+            ("--max-minutes", self.max_minutes, self.max_minutes is None or self.max_minutes > 0, "> 0 minutes"),
             ("--max-steps", self.max_steps, self.max_steps is None or self.max_steps >= 1, ">= 1 env step"),
             ("--prompt-from", self.prompt_from, self.prompt_from in ("start", "end"), "'start' or 'end'"),
             ("--precision", self.precision, self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),

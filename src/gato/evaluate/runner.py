@@ -15,11 +15,20 @@ not fail healthy episodes. A slot whose call outlives the budget is recorded ``"
 killed and restarted, and the other episodes that lived in that worker are re-run from scratch (same
 seeds). An exception in ``reset``/``step`` is recorded ``"error"`` with its message, a dead worker
 ``"died"``; the other slots keep going.
+
+Deadline. With a ``deadline`` (a :func:`time.monotonic` time) episodes start round by round (episode ``i`` of
+every task before episode ``i + 1`` of any; without one, task by task), so a run it stops leaves every task
+about the same number of finished episodes (a slot may take its env's task one round early, which saves
+rebuilding the env). The deadline is checked between rounds, once every reply of the round is in: then no
+episode starts, the running ones are dropped unscored (a partial episode's return is not an episode's return),
+and each task keeps its episodes below the first it did not finish. A step call under way at the deadline is
+waited for, up to its task's ``timeout_s``.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -29,6 +38,8 @@ from gato.envs.rollout import EpisodeRecord
 from gato.evaluate.policy import BatchedPolicy, TaskContext
 from gato.evaluate.workers import STARTUP_ALLOWANCE_S
 from gato.utils.processes import Event, Scheduler
+
+_clock = time.monotonic  # the deadline's clock (a test steps it round by round)
 
 REFERENCE_SEED_OFFSET = 1_000_000
 """Random/expert reference episodes use ``seed + REFERENCE_SEED_OFFSET + i``, apart from evaluation seeds."""
@@ -116,12 +127,15 @@ def evaluate_policy(
     video_dir: str | Path | None = None,
     on_episode: Callable[[EpisodeResult], None] | None = None,
     done: dict[str, list[EpisodeResult]] | None = None,
+    deadline: float | None = None,
 ) -> Results:
     """Run ``episodes`` episodes of every task with up to ``batch_size`` environments at once.
 
     Returns ``{task_id: [EpisodeResult sorted by index]}``. The first ``video_episodes`` episodes of each
     task are rendered (``rgb_array``) and written to ``video_dir/<task>__ep<i>.mp4``. ``done`` holds episodes
     finished earlier (a resumed run, :mod:`gato.evaluate.journal`): they are returned as they are, not run.
+    ``deadline`` (a :func:`time.monotonic` time) stops the run early: a task's list then holds fewer than
+    ``episodes`` results, and no result stands for the episodes that were not run or were cut.
     """
     if episodes < 1 or batch_size < 1:
         raise ValueError(f"episodes={episodes} and batch_size={batch_size} must be >= 1")
@@ -138,7 +152,7 @@ def evaluate_policy(
         precision=precision,
     )
     run = _Evaluation(
-        model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done or {}
+        model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done or {}, deadline
     )
     if any(run.queues):  # a resumed run may have nothing left to run
         own_pool = pool is None
@@ -155,7 +169,7 @@ class _Evaluation:
     """State of :func:`evaluate_policy`: slots, their live episodes, the per-group policies and queues."""
 
     def __init__(
-        self, model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done
+        self, model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done, deadline
     ):
         groups = sorted({t.parallel_actions for t in tasks})  # no parallel sampling first
         share = [sum(1 for t in tasks if t.parallel_actions == g) / len(tasks) for g in groups]
@@ -172,7 +186,15 @@ class _Evaluation:
             for g, n in zip(groups, sizes)
         ]
         kept = _kept(done, [t.task_id for t in tasks], episodes)
-        todo = [(t, i) for t in tasks for i in range(episodes) if (t.task_id, i) not in kept]
+        # with a deadline round by round, so that it cuts every task alike; else task by task, which ends sooner (a
+        # long task's last episodes do not start late: the demo's 110 episodes took 148 s, round by round 200 s)
+        longest_first = sorted(tasks, key=lambda t: -t.max_steps)  # within a round: the last round ends sooner
+        order = (
+            [(t, i) for i in range(episodes) for t in longest_first]
+            if deadline is not None
+            else [(t, i) for t in tasks for i in range(episodes)]
+        )
+        todo = [(t, i) for t, i in order if (t.task_id, i) not in kept]
         self.queues = [deque((t, i) for t, i in todo if t.parallel_actions == g) for g in groups]
         self.slot_group = [g for g, n in enumerate(sizes) for _ in range(n)]
         self.live: list[_Live | None] = [None] * len(self.slot_group)
@@ -181,16 +203,44 @@ class _Evaluation:
             self.results[tid].append(r)
         self.seed, self.video_episodes, self.video_dir, self.on_episode = seed, video_episodes, video_dir, on_episode
         self.pool = self.sched = None
+        self.deadline = deadline
 
     def run(self) -> None:
         self.sched = Scheduler(self.pool, STARTUP_ALLOWANCE_S)
+        if self._past():  # spent before the first round: build no env
+            self._cut()
+            return
         while any(self.queues) or any(e is not None for e in self.live):
             self._fill()
             while self.sched.busy():  # gather every reply of this round
                 for ev in self.sched.wait():
                     self._on(ev)
+            if self._past():
+                self._cut()
+                return
             for g in range(len(self.policies)):
                 self._step(g)
+
+    def _past(self) -> bool:
+        return self.deadline is not None and _clock() >= self.deadline
+
+    def _cut(self) -> None:
+        """The deadline passed (no reply is awaited): drop the queued episodes and the running ones. A task keeps
+        only its episodes below the first one it did not finish, the first episodes of a full run: the short
+        episodes that finished past it would bias its score (they stay in the journal, where a rerun finds them)."""
+        first: dict[str, int] = {}
+        unfinished = [x for q in self.queues for x in q]
+        unfinished += [(ep.task, ep.index) for ep in self.live if ep is not None]
+        for task, i in unfinished:
+            first[task.task_id] = min(i, first.get(task.task_id, i))
+        for q in self.queues:
+            q.clear()
+        for s, ep in enumerate(self.live):
+            if ep is not None:
+                self.sched.release(s)  # every reply is in, so the slot's job is held and waits on nothing
+                self._release(s)
+        for tid, k in first.items():
+            self.results[tid] = [r for r in self.results[tid] if r.index < k]
 
     def _row(self, s: int) -> tuple[BatchedPolicy, int]:
         g = self.slot_group[s]
@@ -200,7 +250,7 @@ class _Evaluation:
         for s, ep in enumerate(self.live):
             g = self.slot_group[s]
             if ep is None and self.queues[g]:
-                task, i = self.queues[g].popleft()
+                task, i = self._next(s, self.queues[g])
                 render = i < self.video_episodes
                 record = EpisodeRecord(self.seed + i, task.max_steps)
                 ep = self.live[s] = _Live(task, i, self.seed + i, g, render, record)
@@ -209,6 +259,18 @@ class _Evaluation:
                 self.sched.start(
                     s, ep, (task.task_id, render), "reset", task.task_id, ep.seed, render, limit_s=task.timeout_s
                 )
+
+    def _next(self, s: int, queue: deque) -> tuple[EvalTask, int]:
+        """The next episode for slot ``s``: the queue's head, or one of at most one round later of the task whose
+        env the slot holds (round by round, tasks alternate, and each change of task rebuilds the env)."""
+        built, head = self.sched.built.get(s), queue[0][1]
+        for j, (task, i) in enumerate(queue):
+            if i > head + 1:
+                break
+            if built == (task.task_id, i < self.video_episodes):
+                del queue[j]
+                return task, i
+        return queue.popleft()
 
     def _on(self, ev: Event) -> None:
         s, ep = ev.slot, ev.job

@@ -161,6 +161,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
     from gato.evaluate.report import task_summary, write_report
 
     cfg.validate()
+    deadline = None if cfg.max_minutes is None else time.monotonic() + 60.0 * cfg.max_minutes
     precision, why = resolve_precision(cfg.precision, cfg.device)
     log(f"gato eval: {precision_line(precision, why)}")
     cfg = replace(cfg, precision=precision)  # the journal key and eval_info.json hold the resolved value
@@ -240,8 +241,18 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
             video_dir=Path(cfg.out) / "videos",
             on_episode=on_episode,
             done=journal.episodes,
+            deadline=deadline,
         )
     wall = time.perf_counter() - t0
+    not_run = {tid: cfg.episodes - len(eps) for tid, eps in results.items() if len(eps) < cfg.episodes}
+    if not_run:
+        left = sum(not_run.values())
+        log(
+            f"gato eval: --max-minutes {cfg.max_minutes} ended the rollouts with {left} of "
+            f"{len(task_ids) * cfg.episodes} episodes not run or cut; scores are over the episodes that finished "
+            f"(fewest: {min(cfg.episodes - n for n in not_run.values())} of {cfg.episodes}); gato eval again with "
+            "the same --out runs the rest"
+        )
     tasks = {}
     for tid, eps in results.items():
         et, meta = prepared[tid]
@@ -266,6 +277,8 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         "episodes_run": n_done[0] - journal.resumed,
         "episodes_resumed": journal.resumed,
         "episodes_per_s": round((n_done[0] - journal.resumed) / wall, 4) if wall > 0 else None,
+        "stopped_at_deadline": bool(not_run),
+        "episodes_not_run": not_run,
         "seed_rule": SEED_RULE,
         "precision_reason": why,
     }
