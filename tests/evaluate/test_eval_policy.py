@@ -137,6 +137,26 @@ def test_parallel_actions_need_a_zero_action_model(debug_model):
         GatoPolicy(debug_model, TimestepSpec(OBS, ACT), parallel_actions=True)
 
 
+def test_a_model_keeping_continuous_action_inputs(debug_model):
+    """config.zero_continuous_actions=False: the cache stays exact, and parallel sampling serves discrete actions."""
+    from gato.model import GatoModel, get_preset
+
+    torch.manual_seed(2)
+    model = GatoModel(get_preset("debug", zero_action_inputs=True, zero_continuous_actions=False)).eval()
+    spec = TimestepSpec(OBS, ACT)
+    acts = {}
+    for use_cache in (True, False):
+        p = (GatoPolicy if use_cache else RecomputePolicy)(
+            model, spec, prompt=_demo(spec, 3), max_context=64, temperature=1.0, seed=5
+        )
+        rng = np.random.default_rng(1)
+        acts[use_cache] = [p.act(rng.normal(size=4).astype(np.float32)) for _ in range(12)]
+    np.testing.assert_array_equal(np.stack(acts[True]), np.stack(acts[False]))
+    with pytest.raises(ValueError, match="their actions are continuous.*autoregressive"):
+        GatoPolicy(model, spec, parallel_actions=True)
+    GatoPolicy(model, TimestepSpec(OBS, gym.spaces.Discrete(3)), parallel_actions=True)  # discrete: allowed
+
+
 def test_rows_of_different_tasks_and_text_lengths_share_one_cache(debug_model):
     from gato.tokenizers.text import TextTokenizer
 

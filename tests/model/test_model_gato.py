@@ -195,3 +195,22 @@ def test_bf16_autocast_loss_close_to_fp32():
             low = model(batch).loss
     assert low.dtype == torch.float32
     assert abs(low.item() - ref.item()) < 0.05
+
+
+def test_zero_continuous_actions_false_zeroes_discrete_action_inputs_only():
+    from gato.model.embedding import is_continuous
+
+    batch = _batch(5)
+    act, cont = batch["is_action"], is_continuous(batch["tokens"])
+    discrete = act & ~cont
+    assert (act & cont).any() and discrete.any()
+    kept = _model(zero_action_inputs=True, zero_continuous_actions=False)
+    plain = _model()  # the same weights: _model seeds before building
+    with torch.no_grad():
+        x, y = kept.embed(batch), plain.embed(batch)
+        assert (x[discrete] == 0).all() and (x[act & cont] != 0).any(dim=-1).all()
+        torch.testing.assert_close(x[~discrete], y[~discrete])  # continuous actions keep their embeddings
+        other = dict(batch, tokens=torch.where(discrete, (batch["tokens"] * 7 + 1) % 1024, batch["tokens"]))
+        torch.testing.assert_close(kept(batch, logits="all").logits, kept(other, logits="all").logits)
+        moved = dict(batch, tokens=torch.where(act & cont, 32000 + (batch["tokens"] * 7) % 1024, batch["tokens"]))
+        assert not torch.allclose(kept(batch, logits="all").logits, kept(moved, logits="all").logits)

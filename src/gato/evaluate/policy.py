@@ -127,6 +127,13 @@ class BatchedPolicy:
                 "parallel_actions needs a model trained with config.zero_action_inputs=True (appendix G): "
                 "otherwise the placeholder action inputs differ from what the model saw in training"
             )
+        if parallel_actions and not model.config.zero_continuous_actions:
+            cont = sorted(k for k, c in tasks.items() if any(f.kind == "continuous" for f in c.spec.action_fields))
+            if cont:
+                raise ValueError(
+                    f"parallel_actions for {cont}: their actions are continuous, and the model keeps continuous "
+                    "action inputs (config.zero_continuous_actions=False), so they need autoregressive sampling"
+                )
         self.model = model.eval()
         self.device = next(model.parameters()).device
         if precision == "auto":  # bf16 where the device runs it natively (gato.utils.precision)

@@ -75,6 +75,11 @@ class GatoConfig:
     zero_action_inputs: bool = False
     """Zero the input embeddings of action tokens (``batch['is_action']``) for parallel action sampling
     (appendix G); the model applies it in training and inference alike."""
+    zero_continuous_actions: bool = True
+    """With ``zero_action_inputs``: continuous action tokens are zeroed too (appendix G). False zeroes discrete
+    action tokens only, so a smooth controller still sees its previous action (the copycat shortcut that zeroing
+    removes is a discrete-action failure, ``docs/results.md``); parallel sampling then serves discrete-action
+    tasks only. True is appendix G's reading and that of the configs saved before the field existed."""
     rope: bool = True
     """Rotary position embeddings (RoPE, Su et al. 2021) over each row's token index in attention. The paper
     specifies only the embeddings it adds (local observation and patch positions, appendix C.3) and is silent on

@@ -81,6 +81,7 @@ class GatoEmbedding(nn.Module):
         self.patch = PatchEmbedding(config)
         self.drop = nn.Dropout(config.dropout)
         self.zero_action_inputs = config.zero_action_inputs
+        self.zero_continuous_actions = config.zero_continuous_actions
         self.observation_lookup = config.observation_lookup
         # beyond the paper, each off by default (docs/design.md): a continuous token's value direction per
         # local position, and a modality row per token kind
@@ -135,7 +136,10 @@ class GatoEmbedding(nn.Module):
         if self.zero_action_inputs:
             if "is_action" not in batch:
                 raise ValueError("zero_action_inputs needs batch['is_action']")
-            x = x.masked_fill(batch["is_action"].unsqueeze(-1), 0.0)  # appendix G
+            zeroed = batch["is_action"]  # (B, T)
+            if not self.zero_continuous_actions:  # discrete actions only (config docstring)
+                zeroed = zeroed & ~is_continuous(batch["tokens"])
+            x = x.masked_fill(zeroed.unsqueeze(-1), 0.0)  # appendix G
         return self.drop(x)  # (B, T, D)
 
 

@@ -117,6 +117,12 @@ class TrainConfig:
         "checkpoint's with --init-from/--resume)",
         negatable=True,
     )
+    zero_continuous_actions: bool | None = option(
+        None,
+        "with --zero-action-inputs, zero continuous action tokens too (appendix G); --no-zero-continuous-actions "
+        "zeroes discrete ones only (default: preset, or the checkpoint's)",
+        negatable=True,
+    )
     value_embedding: bool | None = option(
         None,
         "continuous tokens add a learned linear term of their bin's value (config.value_embedding) "

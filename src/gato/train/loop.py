@@ -75,6 +75,7 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         changes["stochastic_depth"] = 0.0  # appendix E: dropout only
     for flag, key in (
         ("zero_action_inputs", "zero_action_inputs"),
+        ("zero_continuous_actions", "zero_continuous_actions"),
         ("value_embedding", "value_embedding"),
         ("value_output", "value_output"),
         ("kind_embedding", "kind_embedding"),
@@ -158,6 +159,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
             "dropout",
             "stochastic_depth",
             "zero_action_inputs",
+            "zero_continuous_actions",
             "continuous_label_sigma",
             "text_vocab_size",
             "loss_per_sequence",
