@@ -142,7 +142,10 @@ def test_finetune_from_pretrained_uses_appendix_e_setup(tmp_path):
 
 def test_zero_action_inputs_flag_is_saved_in_config(tmp_path):
     train(_cfg(tmp_path, steps=3, zero_action_inputs=True), _sampler())
-    assert GatoModel.from_pretrained(tmp_path / "checkpoint-3").config.zero_action_inputs
+    c = GatoModel.from_pretrained(tmp_path / "checkpoint-3").config
+    assert c.zero_action_inputs and c.zero_continuous_actions  # appendix G's reading unless asked otherwise
+    train(_cfg(tmp_path / "d", steps=2, zero_action_inputs=True, zero_continuous_actions=False), _sampler())
+    assert not GatoModel.from_pretrained(tmp_path / "d" / "checkpoint-2").config.zero_continuous_actions
 
 
 def test_metrics_jsonl_and_tensorboard(tmp_path):
@@ -183,6 +186,7 @@ def test_model_option_flags_parse_both_ways():
                 "r",
                 "--value-embedding",
                 "--no-zero-action-inputs",
+                "--no-zero-continuous-actions",
                 "--label-sigma",
                 "8",
                 "--no-obs-text-targets",
@@ -194,6 +198,7 @@ def test_model_option_flags_parse_both_ways():
         )
     )
     assert on.value_embedding is True and on.zero_action_inputs is False and on.label_sigma == 8.0
+    assert on.zero_continuous_actions is False
     assert on.obs_text_targets is False and on.schedule == "time"
     unset = from_args(ap.parse_args(["--out", "r"]))
     assert unset.value_embedding is None and unset.zero_action_inputs is None and unset.obs_text_targets is None
