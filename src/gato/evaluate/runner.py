@@ -186,10 +186,10 @@ class _Evaluation:
             for g, n in zip(groups, sizes)
         ]
         kept = _kept(done, [t.task_id for t in tasks], episodes)
-        # with a deadline round by round, so that it cuts every task alike; else task by task, which ends sooner:
-        # a step's forward is left-padded to its longest row, and task by task the long-observation tasks (BabyAI's
-        # 150 tokens a step) run together instead of in every step (the demo's 110 episodes: 148 s, round by round
-        # 200 s; docs/results.md)
+        # with a deadline round by round, so that it cuts every task alike; else task by task, which ends sooner
+        # (the demo's 110 episodes: 148 s, round by round 200 s; docs/results.md), likely because a step's forward
+        # is left-padded to its longest row and task by task the long-observation tasks (BabyAI's 150 tokens a
+        # step) run together instead of in most steps
         order = (
             [(t, i) for i in range(episodes) for t in tasks]
             if deadline is not None
