@@ -250,7 +250,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         log(
             f"gato eval: --max-minutes {cfg.max_minutes} ended the rollouts with {left} of "
             f"{len(task_ids) * cfg.episodes} episodes not run or cut; scores are over the episodes that finished "
-            f"(fewest: {min(cfg.episodes - n for n in not_run.values())} of {cfg.episodes}); gato eval again with "
+            f"(fewest: {cfg.episodes - max(not_run.values())} of {cfg.episodes}); gato eval again with "
             "the same --out runs the rest"
         )
     tasks = {}
