@@ -187,7 +187,7 @@ class _Evaluation:
         ]
         kept = _kept(done, [t.task_id for t in tasks], episodes)
         # with a deadline round by round, so that it cuts every task alike; else task by task, which ends sooner
-        # (the demo's 110 episodes: 148 s, round by round 200 s; docs/results.md), likely because a step's forward
+        # (the demo's 110 episodes: 173 s, round by round 249 s; docs/results.md), likely because a step's forward
         # is left-padded to its longest row and task by task the long-observation tasks (BabyAI's 150 tokens a
         # step) run together instead of in most steps
         order = (
