@@ -268,9 +268,10 @@ def test_near_full_steps_beside_long_actions_fit_the_cache(debug_model):
     for _ in range(5):
         p.step({0: np.zeros(4, np.float32), 1: np.zeros(62, np.float32)})
     p.release([0])
-    assert not p.cache.key_valid[0, : p.cache.length].any()
+    assert len(p.owner) == 2 and not p.cache.key_valid[2:, : p.cache.length].any()  # rows in use first
     for _ in range(3):
         p.step({1: np.zeros(62, np.float32), 2: np.zeros(4, np.float32)})
+    assert p.cache.active_rows == 2  # the released row takes no part in the forwards
     assert p.step({}) == {}
     assert _reference(debug_model, p) < 1e-4
 

@@ -55,6 +55,23 @@ def test_results_do_not_depend_on_the_batch_size(toy_provider, debug_model):
     assert _summary(one) == _summary(many)
 
 
+def test_tasks_with_long_steps_step_in_a_group_of_their_own(toy_provider, debug_model, monkeypatch):
+    """With CartPole's 4 observation tokens counted as long (Match has 3), the two step in separate policies,
+    each with a row per slot (every slot serves both), and every episode is the one of a single group."""
+    from gato.evaluate import runner
+
+    tasks = _tasks(["toy/Match-v0", "control/CartPole-v1"])
+    assert len({runner.group_key(t) for t in tasks}) == 1
+    one = evaluate_policy(debug_model, tasks, episodes=3, batch_size=4, seed=10)
+    monkeypatch.setattr(runner, "LONG_STEP_TOKENS", 4)
+    assert sorted(runner.group_key(t) for t in tasks) == [(False, False), (False, True)]
+    built, policy = [], runner.BatchedPolicy
+    monkeypatch.setattr(runner, "BatchedPolicy", lambda *a, **k: built.append(sorted(a[1])) or policy(*a, **k))
+    two = evaluate_policy(debug_model, tasks, episodes=3, batch_size=4, seed=10)
+    assert built == [["toy/Match-v0"], ["control/CartPole-v1"]]
+    assert _summary(one) == _summary(two)
+
+
 def test_mixed_parallel_and_autoregressive_tasks(toy_provider, zero_action_model):
     """Tasks with and without parallel sampling run side by side (one policy group each); on a model with
     zeroed action inputs both samplers are the same function, so the results must not change."""

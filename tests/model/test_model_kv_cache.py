@@ -126,3 +126,34 @@ def test_vocab_range_projects_onto_a_slice_of_the_vocabulary():
         torch.testing.assert_close(part, full[:, 100:164], atol=1e-5, rtol=1e-5)
         with pytest.raises(ValueError, match="vocab_range"):
             model(batch, logits="last", vocab_range=(5, model.config.vocab_size + 1))
+
+
+def rows_of(batch: dict, rows: list[int]) -> dict:
+    """Rows ``rows`` of a batch, with their patches."""
+    idx = torch.cumsum(batch["is_image"].flatten(), 0).view_as(batch["is_image"]) - 1
+    out = {k: v[rows] for k, v in batch.items() if k != "patches"}
+    out["patches"] = batch["patches"][idx[rows][batch["is_image"][rows]]]
+    return out
+
+
+def test_rows_in_use_and_moved_rows_equal_full_recompute():
+    """A row moved to another cache row keeps its logits, and forwards with rows [0, n) in use (the others
+    idle) give those rows' logits; a batch of another size than the rows in use is refused."""
+    model, batch = _setup(seed=3)
+    with torch.no_grad():
+        full = model(batch, logits="all").logits  # (3, T, V)
+        cache = model.new_cache(3, 64)
+        model(columns(batch, 0, 16), cache=cache, logits="none")
+        cache.move_row(2, 0)  # row 2's window now sits in cache row 0; cache row 2 is empty
+        cache.move_row(1, 1)  # a row onto itself: nothing changes
+        assert not cache.key_valid[2, : cache.length].any() and cache.key_valid[:2, :16].all()
+        cache.use_rows(2)
+        two = rows_of(batch, [2, 1])
+        for a, b in ((16, 17), (17, 25), (25, 26)):
+            got = model(columns(two, a, b), cache=cache, logits="all").logits  # (2, b - a, V)
+            torch.testing.assert_close(got, full[[2, 1], a:b], atol=1e-5, rtol=1e-5)
+        assert not cache.key_valid[2, : cache.length].any()  # the idle row holds nothing
+        with pytest.raises(ValueError, match="rows in use"):
+            model(columns(batch, 26, 27), cache=cache, logits="last")
+    with pytest.raises(ValueError, match="outside"):
+        cache.use_rows(0)

@@ -17,6 +17,9 @@ KV cache. A step's chunk is ``[previous step's last action token, observation, '
 depend only on the tokens it attends to and its index in the row's window (rotary positions), not on the
 cache column: rows of different lengths share one cache through ``valid=False`` padding, and a row's tokens
 can be rewritten or re-packed (:meth:`KVCache.write_row`, :meth:`KVCache.compact`) without touching other rows.
+Rows with an episode sit at the front of the cache (a released row's place is taken by the last one in use,
+:meth:`KVCache.move_row`), and forwards take part with those rows only (:meth:`KVCache.use_rows`): an idle
+environment, such as the many an evaluation's last long episodes leave, costs no compute.
 
 Window overflow (defined behaviour). No forward sees more than ``max_context`` tokens of a row. When its next
 step would not fit, the oldest *whole* timesteps of its episode are dropped until the episode part holds at
@@ -161,6 +164,9 @@ class BatchedPolicy:
         a_max = max((t.n_act for t in self.tasks.values()), default=1)
         self.cache = self._new_cache(batch_size, 2 * max_context + a_max)
         self.rows = [_Row() for _ in range(batch_size)]
+        # rows with an episode hold cache rows [0, len(owner)): phys[r] is row r's, owner[p] the row holding p
+        self.phys: list[int | None] = [None] * batch_size
+        self.owner: list[int] = []
         # cuts: windows cut at overflow; prefills: cut rows re-prefilled (some timesteps kept); prefill_forwards:
         # forwards spent on prompts and re-prefills; compactions: cache re-packings (no forward)
         self.stats = {
@@ -188,6 +194,9 @@ class BatchedPolicy:
         for i, r in enumerate(rows):
             row = self._row(r)
             row.clear(task)
+            if self.phys[r] is None:
+                self.phys[r] = len(self.owner)
+                self.owner.append(r)
             if seeds is not None:
                 s = int(seeds[i])
             else:
@@ -197,12 +206,18 @@ class BatchedPolicy:
 
     def release(self, rows) -> None:
         """Mark ``rows`` idle (no episode): they take no part in later steps."""
-        rows = list(rows)
-        for r in rows:
-            row = self._row(r)
-            row.clear(None)
-        if self.cache is not None and rows:
-            self.cache.reset_rows(torch.tensor(rows))  # idle rows hold no keys (compaction frees their slots)
+        for r in list(rows):
+            self._row(r).clear(None)
+            p = self.phys[r]
+            if p is None:
+                continue
+            last = self.owner.pop()  # the last row in use takes p's place: rows in use stay at the front
+            if last != r:
+                self.owner[p], self.phys[last] = last, p
+            self.phys[r] = None
+            if self.cache is not None:  # (the recompute reference has none)
+                self.cache.move_row(len(self.owner), p)
+                self.cache.reset_rows(torch.tensor([len(self.owner)]))  # idle rows hold no keys
 
     def window(self, r: int) -> TokenSequence:
         """Row ``r``'s current context: prompt + retained timesteps (what a full recompute would see)."""
@@ -268,7 +283,7 @@ class BatchedPolicy:
         if refill:
             keys = self._window_keys(refill, cut)
             for r in refill:  # write_row hides all of the row's old tokens
-                self.cache.write_row(r, *keys[r])
+                self.cache.write_row(self.phys[r], *keys[r])
                 self.rows[r].stale, self.rows[r].pending = False, TokenSequence.empty()
         extra = 0 if self.parallel else max(self.tasks[self.rows[r].task].n_act for r in rows) - 1
         width = max(len(self.rows[r].pending) + len(obs[r]) for r in rows) + extra  # + one-token forwards
@@ -280,13 +295,13 @@ class BatchedPolicy:
         """One forward over every row's chunk ``[pending token, observation, '|']``, left-padded so each row's
         newest token sits in the last column; returns the first action token's logits (B, V), or with parallel
         sampling the logits of all A action tokens (B, A, V). :meth:`_append_actions` sets the next ``pending``."""
-        chunks = [[self.rows[r].pending, obs[r]] if r in obs else None for r in range(self.batch_size)]
+        chunks = [[self.rows[r].pending, obs[r]] if r in obs else None for r in self.owner]  # cache row order
         if not self.parallel:
-            return self._forward(left_padded_batch(chunks), cache=self.cache, logits="last")
-        n_act = [self.tasks[self.rows[r].task].n_act if r in obs else 0 for r in range(self.batch_size)]
+            return self._scatter(self._forward(left_padded_batch(chunks), cache=self.cache, logits="last"))
+        n_act = [self.tasks[self.rows[r].task].n_act if r in obs else 0 for r in self.owner]
         logits = self._forward(left_padded_batch(chunks, targets=n_act), cache=self.cache, logits="targets")
-        with_chunk = [r for r in range(self.batch_size) if n_act[r]]
-        return split_targets(logits, with_chunk, [n_act[r] for r in with_chunk], max(n_act), self.batch_size)
+        order = [r for r, k in zip(self.owner, n_act) if k]
+        return split_targets(logits, order, [k for k in n_act if k], max(n_act), self.batch_size)
 
     def _sample(self, rows, dims, logits) -> torch.Tensor:
         """Ids (N,) for ``logits`` (N, V): entry i is action dimension ``dims[i]`` of row ``rows[i]``, drawn
@@ -310,11 +325,18 @@ class BatchedPolicy:
     def _append_action_token(self, rows, obs, tokens, j) -> torch.Tensor:
         """Feed action token ``j`` of ``rows`` (every other row a padding slot) in a one-token forward; returns
         the next action token's logits (B, V). ``obs`` is the step's observations, for the reference."""
-        valid = torch.zeros(self.batch_size, dtype=torch.bool)
-        valid[rows] = True
-        kinds = torch.zeros(self.batch_size, dtype=torch.long)
-        kinds[rows] = torch.stack([self.tasks[self.rows[r].task].kinds[j] for r in rows])
-        return self._forward(token_batch(tokens[:, j], valid, kinds), cache=self.cache, logits="last")
+        n, has = len(self.owner), set(rows)
+        valid = torch.tensor([r in has for r in self.owner], dtype=torch.bool)  # (n,) in cache row order
+        kinds = torch.zeros(n, dtype=torch.long)
+        kinds[valid] = torch.stack([self.tasks[self.rows[r].task].kinds[j] for r in self.owner if r in has])
+        ids = tokens[self.owner, j]
+        return self._scatter(self._forward(token_batch(ids, valid, kinds), cache=self.cache, logits="last"))
+
+    def _scatter(self, logits: torch.Tensor) -> torch.Tensor:
+        """(n, V) logits of the cache rows in use -> (B, V) indexed by row (zeros for idle rows)."""
+        out = logits.new_zeros((self.batch_size, *logits.shape[1:]))
+        out[self.owner] = logits
+        return out
 
     def _append_actions(self, rows, obs, tokens) -> dict[int, object]:
         """Decode each row's action tokens and append ``observation + action`` to its window as one timestep.
@@ -403,7 +425,10 @@ class BatchedPolicy:
         return self.model.new_cache(batch_size, max_len, dtype=self._cache_dtype)
 
     def _forward(self, batch: dict, **kwargs) -> torch.Tensor | None:
-        """Model forward on the model's device; logits come back as float32 on the CPU."""
+        """Model forward on the model's device; logits come back as float32 on the CPU. On the policy's cache,
+        the batch's rows are the cache rows in use (``owner`` order)."""
+        if self.cache is not None and kwargs.get("cache") is self.cache:
+            self.cache.use_rows(len(self.owner))
         batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
         if kwargs.get("logits") != "none":
             kwargs["vocab_range"] = (self.vocab_lo, self.vocab_hi)

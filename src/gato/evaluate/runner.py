@@ -2,11 +2,14 @@
 
 Environments live in worker processes (:class:`~gato.evaluate.workers.ProcessEnvPool`) or Ray actors
 (:mod:`gato.evaluate.ray_backend`); the model stays in this process. Every round, each slot with a fresh
-observation joins one :meth:`BatchedPolicy.step` (rows of different tasks share the forward; tasks with and
-without parallel action sampling form two groups, one forward each), the actions go out to all workers,
-and the replies are gathered. Episode ``i`` of a task uses seed ``seed + i`` whatever the batch size, and
-its env is seeded from it by the one rule of :mod:`gato.envs.rollout`; each step is booked by that module's
-:class:`~gato.envs.rollout.EpisodeRecord`, as in collection and in the reference rollouts.
+observation joins one :meth:`BatchedPolicy.step` of its task's group (rows of different tasks share the forward),
+the actions go out to all workers, and the replies are gathered. Tasks are grouped by whether they sample
+actions in parallel and by the length of their steps (:func:`group_key`): a forward is left-padded to its
+longest row, so BabyAI's ~150-token steps in their own forward spare a CartPole row the padding. Every slot
+serves every group (one queue), and a group's forward takes only the rows it holds (:meth:`KVCache.use_rows`).
+Episode ``i`` of a task uses seed ``seed + i`` whatever the batch size, and its env is seeded from it by the one
+rule of :mod:`gato.envs.rollout`; each step is booked by that module's :class:`~gato.envs.rollout.EpisodeRecord`,
+as in collection and in the reference rollouts.
 
 Isolation. Episodes are scheduled by :class:`gato.utils.processes.Scheduler`, the one collection uses too.
 A task's episode budget (``timeout_s``) bounds the wall-clock time its *environment* calls take (reset and
@@ -40,6 +43,10 @@ from gato.evaluate.workers import STARTUP_ALLOWANCE_S
 from gato.utils.processes import Event, Scheduler
 
 _clock = time.monotonic  # the deadline's clock (a test steps it round by round)
+
+LONG_STEP_TOKENS = 96
+"""Tasks whose observation takes at least this many tokens a step (BabyAI: 147 and the mission; Meta-World 39,
+Sokoban 36-49) step in forwards of their own (:func:`group_key`)."""
 
 REFERENCE_SEED_OFFSET = 1_000_000
 """Random/expert reference episodes use ``seed + REFERENCE_SEED_OFFSET + i``, apart from evaluation seeds."""
@@ -154,7 +161,7 @@ def evaluate_policy(
     run = _Evaluation(
         model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done or {}, deadline
     )
-    if any(run.queues):  # a resumed run may have nothing left to run
+    if run.queue:  # a resumed run may have nothing left to run
         own_pool = pool is None
         run.pool = pool if pool is not None else make_pool(backend, len(run.live), envs_per_worker)
         try:
@@ -165,40 +172,41 @@ def evaluate_policy(
     return {k: sorted(v, key=lambda r: r.index) for k, v in run.results.items()}
 
 
+def group_key(task: EvalTask) -> tuple[bool, bool]:
+    """(parallel action sampling, long steps): the tasks that share a policy and its forwards."""
+    return task.parallel_actions, task.context.spec.num_obs_tokens >= LONG_STEP_TOKENS
+
+
 class _Evaluation:
-    """State of :func:`evaluate_policy`: slots, their live episodes, the per-group policies and queues."""
+    """State of :func:`evaluate_policy`: slots, their live episodes, the per-group policies and the queue."""
 
     def __init__(
         self, model, tasks, episodes, batch_size, seed, video_episodes, video_dir, on_episode, policy_kw, done, deadline
     ):
-        groups = sorted({t.parallel_actions for t in tasks})  # no parallel sampling first
-        share = [sum(1 for t in tasks if t.parallel_actions == g) / len(tasks) for g in groups]
-        sizes = _split(batch_size, share)
-        self.offsets = [sum(sizes[:i]) for i in range(len(sizes))]
+        groups = sorted({group_key(t) for t in tasks})
+        self.group_of = {t.task_id: groups.index(group_key(t)) for t in tasks}
+        # every policy has a row per slot; a slot's episode lives in its task's group, and idle rows cost nothing
         self.policies = [
             BatchedPolicy(
                 model,
-                {t.task_id: t.context for t in tasks if t.parallel_actions == g},
-                batch_size=n,
-                parallel_actions=g,
+                {t.task_id: t.context for t in tasks if group_key(t) == g},
+                batch_size=batch_size,
+                parallel_actions=g[0],
                 **policy_kw,
             )
-            for g, n in zip(groups, sizes)
+            for g in groups
         ]
         kept = _kept(done, [t.task_id for t in tasks], episodes)
         # with a deadline round by round, so that it cuts every task alike; else task by task, which ends sooner
-        # (the demo's 110 episodes: 173 s, round by round 249 s; docs/results.md), likely because a step's forward
-        # is left-padded to its longest row and task by task the long-observation tasks (BabyAI's 150 tokens a
-        # step) run together instead of in most steps
+        # (the demo's 110 episodes: 143 s, round by round 197 s; docs/results.md), likely because round by round
+        # a slot changes task, and rebuilds its env, more often
         order = (
             [(t, i) for i in range(episodes) for t in tasks]
             if deadline is not None
             else [(t, i) for t in tasks for i in range(episodes)]
         )
-        todo = [(t, i) for t, i in order if (t.task_id, i) not in kept]
-        self.queues = [deque((t, i) for t, i in todo if t.parallel_actions == g) for g in groups]
-        self.slot_group = [g for g, n in enumerate(sizes) for _ in range(n)]
-        self.live: list[_Live | None] = [None] * len(self.slot_group)
+        self.queue = deque((t, i) for t, i in order if (t.task_id, i) not in kept)
+        self.live: list[_Live | None] = [None] * batch_size
         self.results: dict[str, list[EpisodeResult]] = {t.task_id: [] for t in tasks}
         for (tid, _), r in kept.items():
             self.results[tid].append(r)
@@ -211,7 +219,7 @@ class _Evaluation:
         if self._past():  # spent before the first round: build no env
             self._cut()
             return
-        while any(self.queues) or any(e is not None for e in self.live):
+        while self.queue or any(e is not None for e in self.live):
             self._fill()
             while self.sched.busy():  # gather every reply of this round
                 for ev in self.sched.wait():
@@ -230,12 +238,11 @@ class _Evaluation:
         only its episodes below the first one it did not finish, the first episodes of a full run: the short
         episodes that finished past it would bias its score (they stay in the journal, where a rerun finds them)."""
         first: dict[str, int] = {}
-        unfinished = [x for q in self.queues for x in q]
+        unfinished = list(self.queue)
         unfinished += [(ep.task, ep.index) for ep in self.live if ep is not None]
         for task, i in unfinished:
             first[task.task_id] = min(i, first.get(task.task_id, i))
-        for q in self.queues:
-            q.clear()
+        self.queue.clear()
         for s, ep in enumerate(self.live):
             if ep is not None:
                 self.sched.release(s)  # every reply is in, so the slot's job is held and waits on nothing
@@ -244,14 +251,13 @@ class _Evaluation:
             self.results[tid] = [r for r in self.results[tid] if r.index < k]
 
     def _row(self, s: int) -> tuple[BatchedPolicy, int]:
-        g = self.slot_group[s]
-        return self.policies[g], s - self.offsets[g]
+        return self.policies[self.live[s].group], s
 
     def _fill(self) -> None:
         for s, ep in enumerate(self.live):
-            g = self.slot_group[s]
-            if ep is None and self.queues[g]:
-                task, i = self._next(s, self.queues[g])
+            if ep is None and self.queue:
+                task, i = self._next(s, self.queue)
+                g = self.group_of[task.task_id]
                 render = i < self.video_episodes
                 record = EpisodeRecord(self.seed + i, task.max_steps)
                 ep = self.live[s] = _Live(task, i, self.seed + i, g, render, record)
@@ -308,19 +314,19 @@ class _Evaluation:
         }
         if not ready:
             return
-        actions = self.policies[g].step({s - self.offsets[g]: e.obs for s, e in ready.items()})
+        actions = self.policies[g].step({s: e.obs for s, e in ready.items()})
         for s, ep in ready.items():
-            self.sched.send(s, "step", actions[s - self.offsets[g]], ep.render)
+            self.sched.send(s, "step", actions[s], ep.render)
 
     def _release(self, s: int) -> _Live:
-        ep, self.live[s] = self.live[s], None
         policy, row = self._row(s)
         policy.release([row])
+        ep, self.live[s] = self.live[s], None
         return ep
 
     def _requeue(self, s: int) -> None:
         ep = self._release(s)
-        self.queues[ep.group].appendleft((ep.task, ep.index))
+        self.queue.appendleft((ep.task, ep.index))
 
     def _finish(self, s: int, status: str, spent_s: float, error: str | None = None) -> None:
         ep = self._release(s)
@@ -434,13 +440,3 @@ def run_rollouts(
         if own_pool:
             pool.close()
     return {k: sorted(v, key=lambda r: r.index) for k, v in results.items()}
-
-
-def _split(total: int, fractions: list[float]) -> list[int]:
-    """``total`` slots split by ``fractions`` (each group gets at least one when ``total`` allows)."""
-    if len(fractions) == 1:
-        return [total]
-    if total < len(fractions):
-        raise ValueError(f"batch_size={total} is smaller than the {len(fractions)} policy groups")
-    first = min(max(1, round(total * fractions[0])), total - 1)
-    return [first, total - first]

@@ -11,6 +11,10 @@ tokens (nor counted as positions), so each row behaves as if its padding were ab
 rotation was fixed when it was computed, the column it sits in does not matter either: :meth:`write_row`
 replaces one row's tokens (a row whose window was cut) and :meth:`compact` packs every row's valid keys to
 the right, without touching the other rows' values.
+
+Rows in use. Forwards take part with rows ``[0, active_rows)`` only (:meth:`use_rows`; default all): a
+batched policy keeps the rows with an episode at the front (:meth:`move_row`), so an idle row costs no
+compute. Rows past ``active_rows`` get invalid slots for the columns such a forward appends.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ class KVCache:
         self._padded = False  # some held key is invalid: attention needs an explicit mask
         # RoPE: a chunk token's position is its row's count of held valid tokens before it
         self.positions = torch.zeros(batch_size, 0, dtype=torch.long, device=device)
+        self.active_rows = batch_size  # forwards take part with rows [0, active_rows)
 
     @property
     def batch_size(self) -> int:
@@ -55,6 +60,12 @@ class KVCache:
     @property
     def max_len(self) -> int:
         return self.k.shape[3]
+
+    def use_rows(self, n: int) -> None:
+        """Later forwards take part with rows ``[0, n)`` only (their batch has ``n`` rows)."""
+        if not 1 <= n <= self.batch_size:
+            raise ValueError(f"KVCache.use_rows({n}) outside [1, {self.batch_size}]")
+        self.active_rows = n
 
     @property
     def remaining(self) -> int:
@@ -72,32 +83,36 @@ class KVCache:
                 "(truncate() or reset() first)"
             )
         start, end = self.length, self.length + t
-        base = self.key_valid[:, :start].sum(1)  # (B,)
-        steps = torch.ones(self.batch_size, t, dtype=torch.long, device=self.k.device) if valid is None else valid
-        self.positions = base[:, None] + steps.long().cumsum(1) - 1  # (B, t); padding slots: never attended
+        n = self.active_rows
+        base = self.key_valid[:n, :start].sum(1)  # (n,)
+        steps = torch.ones(n, t, dtype=torch.long, device=self.k.device) if valid is None else valid
+        self.positions = base[:, None] + steps.long().cumsum(1) - 1  # (n, t); padding slots: never attended
         if valid is None:
-            self.key_valid[:, start:end] = True
+            self.key_valid[:n, start:end] = True
         else:
-            if valid.shape != (self.batch_size, t):
-                raise ValueError(f"KVCache: valid has shape {tuple(valid.shape)}, expected {(self.batch_size, t)}")
-            self.key_valid[:, start:end] = valid.to(torch.bool)
+            if valid.shape != (n, t):
+                raise ValueError(f"KVCache: valid has shape {tuple(valid.shape)}, expected {(n, t)}")
+            self.key_valid[:n, start:end] = valid.to(torch.bool)
             self._padded = self._padded or not bool(valid.all())
+        if n < self.batch_size:  # rows not in use hold nothing in these columns
+            self.key_valid[n:, start:end] = False
+            self._padded = True
         self._start = start
         if not self._padded and (start == 0 or t == 1):
             return None  # causal (start == 0) or attend-to-all (one new token)
         q_pos = torch.arange(start, end, device=self.k.device)[:, None]  # (t, 1)
         k_pos = torch.arange(end, device=self.k.device)[None, :]  # (1, S)
         causal = k_pos <= q_pos  # (t, S)
-        mask = causal[None] & self.key_valid[:, None, :end]  # (B, t, S)
+        mask = causal[None] & self.key_valid[:n, None, :end]  # (n, t, S)
         mask = mask | (k_pos == q_pos)[None]  # a token always sees itself: no all-masked rows
-        return mask[:, None]  # (B, 1, t, S)
+        return mask[:, None]  # (n, 1, t, S)
 
     def update(self, layer: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Write the chunk's (B, H, t, dh) keys/values of ``layer``; return all keys/values so far."""
-        start, end = self._start, self._start + k.shape[2]
-        self.k[layer, :, :, start:end] = k.to(self.k.dtype)
-        self.v[layer, :, :, start:end] = v.to(self.v.dtype)
-        return self.k[layer, :, :, :end].to(k.dtype), self.v[layer, :, :, :end].to(v.dtype)
+        start, end, n = self._start, self._start + k.shape[2], self.active_rows
+        self.k[layer, :n, :, start:end] = k.to(self.k.dtype)
+        self.v[layer, :n, :, start:end] = v.to(self.v.dtype)
+        return self.k[layer, :n, :, :end].to(k.dtype), self.v[layer, :n, :, :end].to(v.dtype)
 
     def commit(self, t: int) -> None:
         self.length = self._start + t
@@ -145,6 +160,18 @@ class KVCache:
         self.key_valid[r, :start] = False
         self.key_valid[r, start : self.length] = True
         self._padded = self._padded or start > 0 or (grew and self.batch_size > 1)
+
+    def move_row(self, src: int, dst: int) -> None:
+        """Row ``dst`` takes row ``src``'s tokens (its keys and which slots are valid); ``src`` is left empty.
+        Exact: keys depend on a row's own tokens, not on the row's index."""
+        if src == dst:
+            return
+        n = self.length
+        self.k[:, dst, :, :n] = self.k[:, src, :, :n]
+        self.v[:, dst, :, :n] = self.v[:, src, :, :n]
+        self.key_valid[dst, :n] = self.key_valid[src, :n]
+        self.key_valid[src, :n] = False
+        self._padded = self._padded or n > 0
 
     def compact(self) -> None:
         """Pack every row's valid keys/values into the last slots, so the held length becomes the largest

@@ -203,8 +203,8 @@ class GatoModel(nn.Module):
         b, t, _ = x.shape
         mask = None
         if cache is not None:
-            if cache.batch_size != b:
-                raise ValueError(f"cache batch size {cache.batch_size} != batch size {b}")
+            if cache.active_rows != b:
+                raise ValueError(f"cache has {cache.active_rows} rows in use (KVCache.use_rows) != batch size {b}")
             mask = cache.begin(t, batch.get("valid"))
         rot = None
         if self.config.rope:
