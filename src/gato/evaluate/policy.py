@@ -211,13 +211,16 @@ class BatchedPolicy:
             p = self.phys[r]
             if p is None:
                 continue
-            last = self.owner.pop()  # the last row in use takes p's place: rows in use stay at the front
+            last, q = self.owner.pop(), len(self.owner)  # the last row in use (cache row q) takes p's place
+            self.phys[r] = None
             if last != r:
                 self.owner[p], self.phys[last] = last, p
-            self.phys[r] = None
-            if self.cache is not None:  # (the recompute reference has none)
-                self.cache.move_row(len(self.owner), p)
-                self.cache.reset_rows(torch.tensor([len(self.owner)]))  # idle rows hold no keys
+            if self.cache is None:  # the recompute reference has none
+                continue
+            if q != p:
+                self.cache.move_row(q, p)  # leaves cache row q empty
+            else:
+                self.cache.reset_rows(torch.tensor([p]))  # idle rows hold no keys
 
     def window(self, r: int) -> TokenSequence:
         """Row ``r``'s current context: prompt + retained timesteps (what a full recompute would see)."""

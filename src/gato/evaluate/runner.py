@@ -185,7 +185,8 @@ class _Evaluation:
     ):
         groups = sorted({group_key(t) for t in tasks})
         self.group_of = {t.task_id: groups.index(group_key(t)) for t in tasks}
-        # every policy has a row per slot; a slot's episode lives in its task's group, and idle rows cost nothing
+        # every policy has a row per slot; a slot's episode lives in its task's group, and idle rows cost no
+        # compute (each policy's cache holds every slot, so cache memory grows with the groups, at most 4)
         self.policies = [
             BatchedPolicy(
                 model,
