@@ -261,6 +261,39 @@ def test_packing_covers_the_first_timesteps_as_often_as_the_rest(data):
     assert 0.7 < packed.min() and packed.max() < 1.3
 
 
+def test_early_windows_start_at_the_first_timesteps_with_their_probability(data):
+    # domain "b": episodes of 60-90 steps of 7 tokens (5 discrete observations, separator, action)
+    def starts(q, steps=8, pack=True):
+        s = MixtureSampler(
+            [str(data)],
+            seq_len=70,
+            batch_size=64,
+            seed=3,
+            pack=pack,
+            prompt_prob=0.0,
+            early_windows=q,
+            early_steps=steps,
+            domain_weights={"a": 0, "b": 1, "c": 0},
+        )
+        return np.asarray([p.start // 7 for p in plans(s, 20)])
+
+    uniform, early = starts(0.0), starts(0.5)
+    longest = max(len(b) for t in MixtureSampler([str(data)], seq_len=70, batch_size=1, seed=0).tasks for b in t.starts)
+    assert np.mean(uniform < 8) < 0.15 and uniform.max() > 50  # uniform over each episode's boundaries
+    assert abs(np.mean(early < 8) - (0.5 + 0.5 * np.mean(uniform < 8))) < 0.05
+    assert early.max() > 50  # the other half still starts anywhere
+    assert np.mean(starts(1.0, pack=False) < 8) == 1.0  # unpacked windows too
+    # episodes no longer than early_steps are unaffected
+    assert np.all(starts(1.0, steps=longest) == starts(1.0, steps=10 * longest))
+    # q = 0 draws nothing extra: the default's batches are the uniform reading's
+    a = MixtureSampler([str(data)], seq_len=70, batch_size=8, seed=5, pack=True)
+    b = MixtureSampler([str(data)], seq_len=70, batch_size=8, seed=5, pack=True, early_windows=0.0, early_steps=3)
+    assert all(torch_equal(a.batch(i)["tokens"], b.batch(i)["tokens"]) for i in range(3))
+    for bad in (dict(early_windows=-0.1), dict(early_windows=1.5), dict(early_steps=0)):
+        with pytest.raises(ValueError, match="early_windows"):
+            MixtureSampler([str(data)], seq_len=70, batch_size=8, seed=0, **bad)
+
+
 def test_packing_leaves_text_streams_alone(tmp_path):
     _text_task(tmp_path)
     s = MixtureSampler([str(tmp_path)], seq_len=64, batch_size=8, seed=0, pack=True)

@@ -1,6 +1,7 @@
 #!/bin/bash
 # The demo's training and evaluation on make demo's data, with one setting changed (EXTRA, e.g. "--batch-size 4").
 # Run from the repository root after make demo: D is its data, W the run directory, M the demo's training minutes.
+# The training is the demo's before it added --early-windows 0.5 (pass that in EXTRA for the current recipe).
 # EVAL_EXTRA adds gato eval flags (e.g. "--prompt-tokens 0"), EVAL_DIR is its output (default W/eval) and
 # EPISODES its episodes per task (default 10, the demo's); TRAIN=0 evaluates W's checkpoint without training.
 set -e

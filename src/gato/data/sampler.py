@@ -33,6 +33,13 @@ by ``L``, so the first steps of an episode (a swing-up, the approach to a goal) 
 than the steady state that follows. An evaluation context has the same shape (a prompt episode, then the current
 one): episodes follow one another with nothing between them. ``pack=False`` is the literal reading.
 
+``early_windows=q`` (beyond the paper; 0, the uniform reading, by default) starts a window, with probability
+``q``, at one of its episode's first ``early_steps`` timestep boundaries instead of any of them. With uniform
+starts a timestep is seen in proportion to the episode's length, so where the first steps decide the return
+and the rest is steady state (a Meta-World arm reaches its goal in ~30-60 of 500 steps and holds it there) the
+deciding steps get a tenth of the windows; episodes no longer than ``early_steps`` are unaffected. The
+extra draw happens only when ``q > 0``, so the default's batches are the uniform reading's, bit for bit.
+
 ``train`` goes to :func:`collate` (patch positions sampled from their intervals, else interval means,
 appendix C.3). Prompt tokens keep their loss masks (actions and text are targets in the prompt too).
 ``obs_text_targets=False`` removes textual observations (BabyAI's mission) from the targets, leaving actions
@@ -131,6 +138,8 @@ class MixtureSampler:
         text_vocab_size: int = 4000,
         obs_text_targets: bool = True,
         pack: bool = False,
+        early_windows: float = 0.0,
+        early_steps: int = 64,
     ):
         if seq_len < 2 or batch_size < 1:
             raise ValueError(f"seq_len={seq_len} must be >= 2 and batch_size={batch_size} >= 1")
@@ -138,6 +147,9 @@ class MixtureSampler:
             raise ValueError(f"rank={rank} must be in [0, world_size={world_size})")
         if not 0.0 <= prompt_prob <= 1.0:
             raise ValueError(f"prompt_prob={prompt_prob} must be in [0, 1]")
+        if not 0.0 <= early_windows <= 1.0 or early_steps < 1:
+            raise ValueError(f"early_windows={early_windows} must be in [0, 1] and early_steps={early_steps} >= 1")
+        self.early_windows, self.early_steps = float(early_windows), int(early_steps)
         if isinstance(data_dirs, (str, Path)):
             data_dirs = [data_dirs]
         self.seq_len, self.batch_size, self.seed = int(seq_len), int(batch_size), int(seed)
@@ -202,10 +214,13 @@ class MixtureSampler:
             budget = L - prompt["prompt_length"]
             n = len(task.sequences[e])
             packing = self.pack and task.starts[e] is not None  # text streams are never packed
+            starts = task.starts[e]
+            if starts is not None and self.early_windows > 0 and rng.random() < self.early_windows:
+                starts = starts[: self.early_steps]  # one of the episode's first timesteps (module docstring)
             if packing:  # any boundary: the following episodes fill the window
-                s = int(task.starts[e][rng.integers(len(task.starts[e]))])
+                s = int(starts[rng.integers(len(starts))])
             else:
-                s = _pick_start(rng, task.starts[e], n, budget)
+                s = _pick_start(rng, starts, n, budget)
             length = min(budget, n - s)
             packed = self._pack(task, e, budget - length) if packing else ()
             plans.append(SequencePlan(int(d), k, e, s, length, packed=packed, **prompt))

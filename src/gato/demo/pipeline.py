@@ -195,7 +195,9 @@ def run_demo(cfg: DemoConfig) -> Path:
     # vision weigh half a control domain, since the demo's scores are the control tasks'. Action inputs are zeroed
     # (appendix G): with ~100 steps' worth of batches per task the model otherwise learns to repeat its previous
     # action (the demo's LunarLander fired its main engine on 97% of its own states; alone, 1 minute of training:
-    # -1.1 normalized with action inputs, 57.9 without; docs/results.md)
+    # -1.1 normalized with action inputs, 57.9 without; docs/results.md). Half the windows start in an episode's
+    # first 64 timesteps (gato train --early-windows): a Meta-World arm reaches its goal in ~30-60 of 500 steps, which
+    # uniform starts give a tenth of the windows (reach 6.0 -> 37.8 alone, -1.3 -> 33.3 in the demo; docs/results.md)
     common = [
         "--preset",
         cfg.preset,
@@ -219,6 +221,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         "text=0.5",
         "vision=0.5",
         "--zero-action-inputs",
+        "--early-windows",
+        "0.5",
     ]
 
     train_s = max(30.0, TRAIN_SHARE * (budget_s - (time.perf_counter() - t_start)))

@@ -185,6 +185,12 @@ class TrainConfig:
         "(gato.data.sampler) (default: preset)",
         negatable=True,
     )
+    early_windows: float = option(
+        0.0,
+        "probability that a window starts at one of its episode's first --early-steps timesteps instead of any "
+        "(0: uniform starts, the paper's reading; gato.data.sampler)",
+    )
+    early_steps: int = option(64, "the timesteps --early-windows draws its starts from")
     live_vocab: bool | None = option(
         None,
         "the output leaves out the text ids past the text tokenizer's size (past the 1,024 discrete ids without "
@@ -263,6 +269,8 @@ class TrainConfig:
                 (*flag_of(self, "warmup_steps"), self.warmup_steps is None or self.warmup_steps >= 0, ">= 0"),
                 (*flag_of(self, "decay_steps"), self.decay_steps is None or self.decay_steps >= 1, ">= 1"),
                 (*flag_of(self, "min_lr_ratio"), 0 <= self.min_lr_ratio <= 1, "in [0, 1]"),
+                (*flag_of(self, "early_windows"), 0 <= self.early_windows <= 1, "in [0, 1]"),
+                (*flag_of(self, "early_steps"), self.early_steps >= 1, ">= 1"),
                 (
                     *flag_of(self, "label_sigma"),
                     self.label_sigma is None or 0 <= self.label_sigma <= 256,

@@ -50,6 +50,8 @@ def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
         train=True,
         obs_text_targets=cfg.obs_text_targets,
         pack=cfg.pack,
+        early_windows=cfg.early_windows,
+        early_steps=cfg.early_steps,
         domain_weights=cfg.domain_weight_map() or None,
     )
 
