@@ -234,19 +234,17 @@ def test_packing_fills_short_windows_with_the_following_whole_episodes(data):
     assert starts_near_end > 0
 
 
+def one_domain(data, domain, **kw):
+    """A sampler of 64 unprompted windows a batch from one of the fixture's domains."""
+    weights = {d: float(d == domain) for d in ("a", "b", "c")}
+    return MixtureSampler([str(data)], batch_size=64, prompt_prob=0.0, domain_weights=weights, **kw)
+
+
 def test_packing_covers_the_first_timesteps_as_often_as_the_rest(data):
     # how often each timestep of domain "a" (5 episodes x 30 steps of 6 tokens) appears in a 120-token window:
     # unpacked, the first and last steps are rare; packed (a ring of episodes) every step about equally
     def coverage(pack):
-        s = MixtureSampler(
-            [str(data)],
-            seq_len=120,
-            batch_size=64,
-            seed=1,
-            pack=pack,
-            prompt_prob=0.0,
-            domain_weights={"a": 1, "b": 0, "c": 0},
-        )
+        s = one_domain(data, "a", seq_len=120, seed=1, pack=pack)
         hits = np.zeros(30)
         for i in range(40):
             for p in s.plan_batch(i):
@@ -264,17 +262,7 @@ def test_packing_covers_the_first_timesteps_as_often_as_the_rest(data):
 def test_early_windows_start_at_the_first_timesteps_with_their_probability(data):
     # domain "b": episodes of 60-90 steps of 7 tokens (5 discrete observations, separator, action)
     def starts(q, steps=8, pack=True):
-        s = MixtureSampler(
-            [str(data)],
-            seq_len=70,
-            batch_size=64,
-            seed=3,
-            pack=pack,
-            prompt_prob=0.0,
-            early_windows=q,
-            early_steps=steps,
-            domain_weights={"a": 0, "b": 1, "c": 0},
-        )
+        s = one_domain(data, "b", seq_len=70, seed=3, pack=pack, early_windows=q, early_steps=steps)
         return np.asarray([p.start // 7 for p in plans(s, 20)])
 
     uniform, early = starts(0.0), starts(0.5)
@@ -285,10 +273,14 @@ def test_early_windows_start_at_the_first_timesteps_with_their_probability(data)
     assert np.mean(starts(1.0, pack=False) < 8) == 1.0  # unpacked windows too
     # episodes no longer than early_steps are unaffected
     assert np.all(starts(1.0, steps=longest) == starts(1.0, steps=10 * longest))
-    # q = 0 draws nothing extra: the default's batches are the uniform reading's
-    a = MixtureSampler([str(data)], seq_len=70, batch_size=8, seed=5, pack=True)
-    b = MixtureSampler([str(data)], seq_len=70, batch_size=8, seed=5, pack=True, early_windows=0.0, early_steps=3)
-    assert all(torch_equal(a.batch(i)["tokens"], b.batch(i)["tokens"]) for i in range(3))
+    # q = 0 draws nothing extra: the default's windows are the ones drawn before early windows existed (pinned)
+    golden = {
+        True: [(4, 0, 30), (5, 4, 30), (1, 3, 413), (0, 4, 162), (0, 2, 156), (1, 3, 287), (2, 3, 119), (0, 2, 210)],
+        False: [(4, 0, 18), (5, 4, 18), (1, 3, 357), (0, 4, 120), (0, 2, 114), (1, 3, 252), (2, 3, 105), (0, 2, 150)],
+    }
+    for pack, want in golden.items():
+        s = MixtureSampler([str(data)], seq_len=70, batch_size=8, seed=5, pack=pack)
+        assert [(p.task, p.episode, p.start) for p in s.plan_batch(0)] == want
     for bad in (dict(early_windows=-0.1), dict(early_windows=1.5), dict(early_steps=0)):
         with pytest.raises(ValueError, match="early_windows"):
             MixtureSampler([str(data)], seq_len=70, batch_size=8, seed=0, **bad)
