@@ -1,5 +1,6 @@
 #!/bin/bash
-# Meta-World reach-v3 alone at about twice its per-task budget in the demo (600 steps of 4 x 512 tokens), with
+# Meta-World reach-v3 alone at about 2.5 times its per-task budget in the demo (~950 windows; here 600 steps of
+# 4 x 512 tokens), with
 # uniform window starts and with half the windows starting in an episode's first 64 timesteps
 # (gato train --early-windows 0.5). Run from the repository root after make demo (demo/data); 20 episodes on
 # unseen seeds (2,000,000,000 + i).

@@ -213,8 +213,8 @@ class MixtureSampler:
                 prompt = dict(prompt_kind=kind, prompt_episode=j, prompt_start=ps, prompt_length=pl)
             budget = L - prompt["prompt_length"]
             n = len(task.sequences[e])
-            packing = self.pack and task.starts[e] is not None  # text streams are never packed
             starts = task.starts[e]
+            packing = self.pack and starts is not None  # text streams are never packed
             if starts is not None and self.early_windows > 0 and rng.random() < self.early_windows:
                 starts = starts[: self.early_steps]  # one of the episode's first timesteps (module docstring)
             if packing:  # any boundary: the following episodes fill the window
