@@ -11,12 +11,13 @@ same seeds and step cap, normalized with the same random and expert returns.
 Arms (``--arms``): comma-separated subsets of ``ve`` (value embedding), ``vo`` (value-aware output rows),
 ``za`` (zero action inputs), ``ls`` (a Gaussian label over neighbouring bins for continuous actions), ``ke``
 (modality embedding), ``ot`` (observation text as a target), ``pk`` (packed windows), ``nl`` (no lookup row
-for continuous observations); ``base`` is the paper's
-literal reading (none of them); ``preset`` is the preset's defaults. Each arm of each task is a separate run in
-``--work/runs``; a finished run or evaluation is reused when the bench is run again, so an interrupted bench
-continues. ``--decodes`` evaluates each run with several greedy decodes of continuous actions. ``--noise P`` trains
-on demonstrations collected with ``gato collect --noise P`` (noise injection) and scores them against the clean
-data's references.
+for continuous observations), ``ew`` (half the windows start in an episode's first 64 timesteps, ``gato train
+--early-windows 0.5``); ``base`` is the paper's literal reading (none of them); ``preset`` is the preset's
+defaults, and ``preset+P+...`` the preset's defaults with parts ``P...`` turned on. Each arm of each task is a
+separate run in ``--work/runs``; a finished run or evaluation is reused when the bench is run again, so an
+interrupted bench continues. ``--decodes`` evaluates each run with several greedy decodes of continuous
+actions. ``--noise P`` trains on demonstrations collected with ``gato collect --noise P`` (noise injection) and
+scores them against the clean data's references.
 
     python bench/learnability.py --tasks control/CartPole-v1 metaworld/reach-v3 --arms preset,base --minutes 3
 
@@ -62,17 +63,21 @@ ARM_FLAGS = {
     "ts": "timestep_summary",
     "vf": "value_octaves",  # an int below: the arm sets VALUE_OCTAVES
     "go": "output_sigma",  # a float below: the arm sets OUTPUT_SIGMA
+    "ew": "early_windows",  # a float below: the arm sets EARLY_WINDOWS (a sampler option, not the model's)
 }
 LABEL_SIGMA = 8.0
 VALUE_OCTAVES = 3
 OUTPUT_SIGMA = 0.1
+EARLY_WINDOWS = 0.5
 
 
 def arm_overrides(arm: str) -> dict:
-    """TrainConfig overrides of an arm name ('preset': none; 'base': every addition off)."""
+    """TrainConfig overrides of an arm name ('preset': none; 'base': every addition off; 'preset+P+...': only the
+    parts P turned on, the rest left to the preset)."""
     if arm == "preset":
         return {}
-    parts = set() if arm == "base" else set(arm.split("+"))
+    on_preset = arm.startswith("preset+")
+    parts = set() if arm == "base" else set(arm.removeprefix("preset+").split("+"))
     unknown = parts - set(ARM_FLAGS)
     if unknown:
         raise ValueError(f"--arms: unknown part(s) {sorted(unknown)} in {arm!r}; parts: {sorted(ARM_FLAGS)}")
@@ -81,6 +86,11 @@ def arm_overrides(arm: str) -> dict:
     out["label_sigma"] = LABEL_SIGMA if "ls" in parts else 0.0
     out["value_octaves"] = VALUE_OCTAVES if "vf" in parts else 0
     out["output_sigma"] = OUTPUT_SIGMA if "go" in parts else 0.0
+    out["early_windows"] = EARLY_WINDOWS if "ew" in parts else 0.0
+    if on_preset:  # what the parts turn on, and nothing else
+        return {ARM_FLAGS[k]: out[ARM_FLAGS[k]] for k in parts if k != "nl"} | (
+            {"observation_lookup": False} if "nl" in parts else {}
+        )
     return out
 
 
@@ -320,7 +330,7 @@ def normalized(ret: float, rnd, exp):
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS), help="task ids or fnmatch patterns over the defaults")
-    ap.add_argument("--arms", default="preset", help="comma-separated arms, e.g. preset,base,ve,za,ve+za")
+    ap.add_argument("--arms", default="preset", help="comma-separated arms, e.g. preset,base,ve,za,ve+za,preset+ew")
     ap.add_argument("--minutes", type=float, default=4.0, help="training minutes per run (time-based cosine)")
     ap.add_argument("--episodes", type=int, default=20, help="closed-loop episodes per run, on unseen seeds")
     ap.add_argument("--seed", type=int, default=2_000_000_000, help="episode i uses seed SEED + i (collection: 0 + i)")
@@ -387,7 +397,7 @@ def main(argv=None) -> dict:
             shape += f"__{args.preset}" if args.preset != "tiny" else ""
             shape += noisy
             # 'preset' names what the preset is now: a run cached under an earlier preset is not reused
-            name = f"preset-{preset_digest(args.preset)}" if arm == "preset" else arm
+            name = arm.replace("preset", f"preset-{preset_digest(args.preset)}", 1) if arm.startswith("preset") else arm
             run = work / "runs" / f"{task_dir.name}__{name}__{args.minutes:g}m{shape}"
             tr = train_arm(
                 task_dir,

@@ -32,8 +32,15 @@ def test_arms_map_to_training_flags():
     assert ve_za["value_embedding"] and ve_za["zero_action_inputs"] and not ve_za["obs_text_targets"]
     assert lb.arm_overrides("ls")["label_sigma"] == lb.LABEL_SIGMA
     assert lb.arm_overrides("ve+go")["output_sigma"] == lb.OUTPUT_SIGMA > 0
+    assert lb.arm_overrides("ew")["early_windows"] == lb.EARLY_WINDOWS > 0
+    assert base["early_windows"] == 0.0
+    # on the preset: only what the parts turn on, every other field left to the preset
+    assert lb.arm_overrides("preset+ew") == {"early_windows": lb.EARLY_WINDOWS}
+    assert lb.arm_overrides("preset+za+nl") == {"zero_action_inputs": True, "observation_lookup": False}
     with pytest.raises(ValueError, match="unknown part"):
         lb.arm_overrides("ve+bogus")
+    with pytest.raises(ValueError, match="unknown part"):
+        lb.arm_overrides("preset+bogus")
 
 
 def test_nearest_neighbour_returns_the_stored_expert_action(tmp_path):

@@ -75,6 +75,19 @@ def test_image_tokens_scattered_in_row_major_order():
         torch.testing.assert_close(x[~m], other)
 
 
+def test_batch_without_images_keeps_the_patch_path_in_the_graph_only_with_gradients():
+    model = _model().train()
+    batch = {k: v for k, v in _batch(1).items()}
+    m = batch["is_image"]
+    batch["tokens"] = batch["tokens"].masked_fill(m, 7)  # the image tokens become text: no patches
+    batch.update(is_image=torch.zeros_like(m), patches=batch["patches"][:0])
+    model(batch).loss.backward()  # DDP needs every parameter in the graph, the idle patch path included
+    assert all(p.grad is not None for p in model.embed.patch.parameters())
+    model.eval()
+    with torch.no_grad():  # inference skips the empty patch path: same embedding
+        torch.testing.assert_close(model.embed(batch), torch.enable_grad()(model.embed)(batch).detach())
+
+
 def test_patch_count_mismatch_and_missing_keys_raise():
     model, batch = _model(), _batch()
     bad = dict(batch, patches=batch["patches"][1:])

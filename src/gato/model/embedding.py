@@ -109,10 +109,12 @@ class GatoEmbedding(nn.Module):
                 raise ValueError("observation_lookup=False needs batch['is_action']")
             obs = is_continuous(batch["tokens"]) & ~batch["is_action"]
             x = x.masked_fill(obs.unsqueeze(-1), 0.0)
-        # The patch path always runs (also for P = 0) so every parameter is in the graph (DDP needs that).
-        img = self.patch(patches.to(x.dtype))  # (P, D)
-        img = img + self.patch_row(batch["patch_row"][is_image]) + self.patch_col(batch["patch_col"][is_image])
-        x = x.masked_scatter(is_image.unsqueeze(-1), img.to(x.dtype))  # row-major (b, t) order
+        # With gradients the patch path runs also for P = 0, so every parameter is in the graph (DDP needs that);
+        # without them an empty path would add nothing at the cost of ~20 ops, a fifth of a one-token forward
+        if n_img or torch.is_grad_enabled():
+            img = self.patch(patches.to(x.dtype))  # (P, D)
+            img = img + self.patch_row(batch["patch_row"][is_image]) + self.patch_col(batch["patch_col"][is_image])
+            x = x.masked_scatter(is_image.unsqueeze(-1), img.to(x.dtype))  # row-major (b, t) order
         x = x + self.obs_pos(batch["obs_pos"])
         if self.value_dir is not None or self.step_dir is not None:
             c = continuous_value(batch["tokens"])  # (B, T), 0 for every non-continuous token
