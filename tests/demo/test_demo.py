@@ -30,6 +30,11 @@ def test_short_demo_end_to_end(tmp_path):
     assert all(t["normalized_score"] is not None for t in info["tasks"].values())
     precision = resolve_precision("auto", "cpu")[0]  # the demo resolves auto once and passes the result on
     assert info["config"]["precision"] == precision and f"Evaluation precision: {precision}" in text
+    # what the policy sees: no prompt; control acts on its current observation, Sokoban keeps its history
+    assert info["config"]["prompt_tokens"] == 0 and "control/*=0" in info["config"]["history_steps"]
+    assert info["tasks"]["control/CartPole-v1"]["history_steps"] == 0
+    assert "history_steps" not in info["tasks"]["sokoban/Sokoban-6x6-1box"]
+    assert "Context: no prompt; past timesteps kept" in text
     steps = [json.loads(line)["step"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]
     assert steps == sorted(set(steps))  # the resumed half continues the first, no repeated steps
     latest = latest_checkpoint(out / "run")

@@ -113,6 +113,8 @@ def test_gato_eval_rejects_parallel_actions_without_zero_action_training(toy_pro
         (["--reference-episodes", "-1"], "--reference-episodes -1: must be >= 1"),
         (["--video-episodes", "-1"], "--video-episodes -1: must be >= 0"),
         (["--max-minutes", "0"], "--max-minutes 0.0: must be > 0 minutes"),
+        (["--history-steps", "-1"], "--history-steps -1: each rule is N or PATTERN=N"),
+        (["--history-steps", "control/*=x"], r"--history-steps control/\*=x: each rule"),
     ],
 )
 def test_bad_eval_settings_are_refused_before_any_work(flags, message, tmp_path):
@@ -250,6 +252,8 @@ def test_a_stopped_eval_resumes_from_its_journal(toy_provider, checkpoint, tmp_p
     assert "4 of 4 episodes done" in capsys.readouterr().out
     with pytest.raises(ValueError, match=r"different evaluation \(seed: 2000000000 there, 7 now\)"):
         main([*common, "--out", str(part), "--seed", "7"])
+    with pytest.raises(ValueError, match=r"different evaluation \(history_steps: None there, \[.0.\] now\)"):
+        main([*common, "--out", str(part), "--history-steps", "0"])
     # a run stopped during its reference rollouts keeps the ones that finished
     early = tmp_path / "early"
     early.mkdir()
@@ -450,3 +454,14 @@ def test_collection_overlap_covers_the_stored_and_failed_expert_episodes():
     assert collection_overlap(90, 11, card) and not collection_overlap(90, 10, card)
     assert not collection_overlap(112, 5, card) and not collection_overlap(2_000_000_000, 50, card)
     assert collection_overlap(0, 50, {"seeds": {}}) is None and collection_overlap(0, 50, {}) is None
+
+
+def test_history_rules_pick_the_last_matching_rule():
+    from gato.evaluate.config import history_steps_of
+
+    rules = ["2", "control/*=0", "control/Cart*=5"]
+    assert history_steps_of(rules, "babyai/BabyAI-GoToLocal-v0") == 2
+    assert history_steps_of(rules, "control/LunarLander-v3") == 0
+    assert history_steps_of(rules, "control/CartPole-v1") == 5
+    assert history_steps_of(["metaworld/*=0"], "sokoban/Sokoban-6x6-1box") is None  # no rule: no limit
+    assert history_steps_of(None, "control/CartPole-v1") is None

@@ -221,6 +221,51 @@ def test_batched_observations_give_batched_actions(debug_model):
         policy.act(np.zeros(4, np.float32))
 
 
+@pytest.mark.parametrize("history", [0, 2])
+def test_history_steps_keeps_the_prompt_and_the_last_timesteps_and_stays_exact(debug_model, history):
+    spec = TimestepSpec(OBS, ACT)  # 8 tokens per step
+    prompt = _demo(spec, 3)
+    policy = traced(GatoPolicy)(debug_model, spec, prompt=prompt, batch_size=2, max_context=72, history_steps=history)
+    rng = np.random.default_rng(3)
+    for t in range(12):
+        if t == 6:
+            policy.reset([1])
+        policy.select_action([rng.normal(size=4).astype(np.float32) for _ in range(2)])
+        for r in range(2):
+            before = t if r == 0 or t < 6 else t - 6  # the episode's timesteps before this one
+            assert len(policy.window(r)) == len(prompt) + 8 * (min(history, before) + 1)  # kept + this one
+            np.testing.assert_array_equal(policy.window(r).tokens[: len(prompt)], prompt.tokens)
+    assert _reference(debug_model, policy) < 1e-4  # cache = recompute on the shortened windows
+    ref = RecomputePolicy(debug_model, spec, prompt=prompt, max_context=72, history_steps=history)
+    cached = GatoPolicy(debug_model, spec, prompt=prompt, max_context=72, history_steps=history)
+    obs = [np.random.default_rng(9).normal(size=4).astype(np.float32) for _ in range(10)]
+    np.testing.assert_array_equal(np.stack([ref.act(o) for o in obs]), np.stack([cached.act(o) for o in obs]))
+    with pytest.raises(ValueError, match="history_steps=-1"):
+        GatoPolicy(debug_model, spec, prompt=prompt, max_context=72, history_steps=-1)
+
+
+def test_each_task_keeps_its_own_history(debug_model):
+    from gato.evaluate.context import TaskContext
+    from gato.evaluate.policy import BatchedPolicy
+
+    spec = TimestepSpec(OBS, ACT)
+    tasks = {"short": TaskContext(spec, history_steps=1), "long": TaskContext(spec)}
+    policy = BatchedPolicy(debug_model, tasks, batch_size=2, max_context=200)
+    policy.reset([0], "short")
+    policy.reset([1], "long")
+    for _ in range(4):
+        policy.step({0: np.zeros(4, np.float32), 1: np.zeros(4, np.float32)})
+    assert (len(policy.window(0)), len(policy.window(1))) == (8 * 2, 8 * 4)
+
+
+def test_without_a_history_limit_the_window_keeps_every_timestep_that_fits(debug_model):
+    spec = TimestepSpec(OBS, ACT)
+    policy = GatoPolicy(debug_model, spec, prompt=_demo(spec, 3), max_context=200)
+    for _ in range(5):
+        policy.act(np.zeros(4, np.float32))
+    assert len(policy.window(0)) == 24 + 8 * 5 and policy.stats["cuts"] == 0
+
+
 def test_prompt_plus_one_step_must_fit(debug_model):
     spec = TimestepSpec(OBS, ACT)
     with pytest.raises(ValueError, match="no room"):

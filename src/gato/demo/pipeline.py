@@ -41,6 +41,14 @@ and 1,868 steps of 4 x 512 tokens (two seeds) against 945 of 8 x 512, at about t
 IQM 23.1 and 15.8 against 5.7 (docs/results.md, *On an AMD EPYC (fp32), and the demo's batch size*)."""
 
 
+DEMO_CONTEXT = ("--prompt-tokens", "0", "--history-steps", "babyai/*=0", "control/*=0", "metaworld/*=0")
+"""What the demo's policy sees (gato eval flags): no prompt, and in BabyAI, control and Meta-World only the current
+observation, not the episode's earlier timesteps; Sokoban keeps its history. On one demo checkpoint (AMD EPYC
+with AVX512-BF16, 10,944 steps) the paper's context (a 256-token prompt, then as much of the episode as fits) scored
+IQM 32.4, the current observation alone 49.6, with drawer-close -49.6 against 90.1 and Sokoban 6x6 7.9 against
+-30.9 (docs/results.md, *What the policy sees*)."""
+
+
 @dataclass
 class DemoConfig:
     """Options of ``gato demo``."""
@@ -282,6 +290,7 @@ def run_demo(cfg: DemoConfig) -> Path:
                     cfg.precision,
                     "--max-minutes",
                     f"{eval_s / 60:.3f}",
+                    *DEMO_CONTEXT,
                 ]
             ),
             "evaluation",

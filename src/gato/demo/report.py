@@ -25,7 +25,8 @@ def write_report(out: Path, cfg, *, train_minutes: float, metrics: list[dict], s
         f"CPU: {cpu_model()}. Preset `{cfg.preset}`: {metrics[-1]['step'] if metrics else 0} steps in "
         f"{train_minutes:.1f} min of training (time-based cosine: the steps are what this machine ran in the "
         f"budget); seed {cfg.seed}. Evaluation precision: {info['config'].get('precision')} "
-        f"({info['config'].get('precision_reason', 'reason not recorded')}).",
+        f"({info['config'].get('precision_reason', 'reason not recorded')}). Context: "
+        f"{_context_line(info['config'])}.",
         "",
         "Normalized score = 100 × (mean return − random return) / (expert return − random return) (§4.1); "
         "random and expert returns come from each task's dataset card, measured at collection.",
@@ -64,3 +65,14 @@ def write_report(out: Path, cfg, *, train_minutes: float, metrics: list[dict], s
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _context_line(config: dict) -> str:
+    """What the evaluated policy saw, from ``eval_info.json``'s config (``gato eval --prompt-tokens``,
+    ``--history-steps``)."""
+    prompt = config.get("prompt_tokens")
+    part = "no prompt" if prompt == 0 else f"a prompt of up to {prompt} tokens" if prompt else "the default prompt"
+    rules = config.get("history_steps")
+    if not rules:
+        return f"{part}, then as much of the episode as the window holds"
+    return f"{part}; past timesteps kept (gato eval --history-steps): {' '.join(rules)}, others all that fit"

@@ -53,6 +53,14 @@ class SuiteConfig:
     max_context: int | None = option(None, "context window in tokens (default: training seq_len, or 1024)")
     prompt_tokens: int | None = option(None, "prompt budget in tokens (default: max_context / 2)")
     prompt_from: str = option("start", "first (paper §2.4) or last timesteps", choices=("start", "end"))
+    history_steps: list[str] | None = option(
+        None,
+        "past timesteps of the episode kept in the context after the prompt, per task: N for every task, or "
+        "PATTERN=N for the tasks matching a glob (the last matching rule wins); unset: as many as --max-context "
+        "holds; 0: the prompt and the current observation only",
+        nargs="+",
+        metavar="[PATTERN=]N",
+    )
     reference_episodes: int = option(20, "episodes to measure random/expert returns without a card")
     max_steps: int | None = option(
         None,
@@ -98,5 +106,25 @@ class SuiteConfig:
             ("--precision", self.precision, self.precision in PRECISIONS, "'auto', 'bf16' or 'fp32'"),
         ]
         require(checks)
+        history_rules(self.history_steps)  # raises naming the flag and the bad rule
         if self.data is not None:
             data_dir_kind(self.data, "--data")  # a dataset root or one task's directory
+
+
+def history_rules(rules: list[str] | None) -> list[tuple[str, int]]:
+    """``--history-steps`` rules as ``(glob, steps)`` pairs (a bare ``N`` is ``('*', N)``)."""
+    out = []
+    for rule in rules or []:
+        pattern, _, n = rule.rpartition("=")
+        if not n.isdigit():
+            raise ValueError(f"--history-steps {rule}: each rule is N or PATTERN=N with N an integer >= 0")
+        out.append((pattern or "*", int(n)))
+    return out
+
+
+def history_steps_of(rules: list[str] | None, task_id: str) -> int | None:
+    """The past timesteps ``task_id``'s context keeps under ``--history-steps`` (None: no limit)."""
+    import fnmatch
+
+    hits = [n for pattern, n in history_rules(rules) if fnmatch.fnmatchcase(task_id, pattern)]
+    return hits[-1] if hits else None

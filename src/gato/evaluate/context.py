@@ -18,11 +18,13 @@ from gato.tokenizers.spec import TimestepSpec, flatten_dict
 
 @dataclass
 class TaskContext:
-    """What a row needs to act in one task: its spec, its prompt (None: no prompt) and text tokenizer."""
+    """What a row needs to act in one task: its spec, its prompt (None: no prompt), text tokenizer, and how many
+    past timesteps of the episode its context keeps (None: as many as the context window holds)."""
 
     spec: TimestepSpec
     prompt: TokenSequence | None = None
     text_tokenizer: object = None
+    history_steps: int | None = None
 
 
 def timestep_units(seq: TokenSequence) -> list[TokenSequence]:

@@ -29,6 +29,9 @@ Logits equal a full recompute over the same window (:mod:`gato.evaluate.referenc
 window depends only on its own episode, never on the batch. This matches training (windows start at timestep
 boundaries, positions are local to a timestep, and prompted sequences, §2.3, are a prompt followed by a window
 of the episode). The paper deployed with Transformer-XL memory instead (§2.4), whose logits match no recompute.
+A task's ``history_steps`` (``TaskContext``; ``gato eval --history-steps``, beyond the paper) also cuts its rows
+to at most that many past timesteps after the prompt, re-prefilled the same way (0: the prompt and the current
+observation only).
 
 Parallel action sampling (appendix G): with zeroed action input embeddings (``config.zero_action_inputs``),
 the step's chunk ends with A placeholder action tokens; the logits at the separator and the first A-1
@@ -38,6 +41,7 @@ sampled tokens, so the cache needs no fix-up.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 
 import numpy as np
@@ -73,6 +77,9 @@ class _Task:
         # parallel sampling's A placeholder action tokens at timestep 0 (ids ignored: zeroed action inputs)
         self.placeholders = action_sequence(ctx.spec, lo, timestep=0)
         self.kv: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.history_steps = ctx.history_steps
+        if self.history_steps is not None and self.history_steps < 0:
+            raise ValueError(f"history_steps={self.history_steps} must be >= 0 (or None: as many as fit)")
 
 
 class _Row:
@@ -111,6 +118,7 @@ class BatchedPolicy:
         parallel_actions: bool = False,
         max_context: int = 1024,
         overflow_keep: float = 0.5,
+        history_steps: int | None = None,
         seed: int = 0,
         precision: str = "fp32",
         continuous_decode: str = "median",
@@ -147,6 +155,8 @@ class BatchedPolicy:
         self.precision = precision
         self._cache_dtype = torch.bfloat16 if precision == "bf16" else None
         self.continuous_decode = continuous_decode
+        if history_steps is not None:  # every task's, over what its context says
+            tasks = {k: dataclasses.replace(c, history_steps=history_steps) for k, c in tasks.items()}
         self.tasks = {k: _Task(c) for k, c in tasks.items()}
         # logits only over the ids some action can take (~10^3 of ~3.3*10^4): column i is id vocab_lo + i
         self.vocab_lo = min(int(t.lo.min()) for t in self.tasks.values()) if self.tasks else 0
@@ -366,18 +376,22 @@ class BatchedPolicy:
     # ---- context management ----------------------------------------------------------------------------
     def _trim(self, rows, obs) -> list[int]:
         """Rows whose window + this step would exceed ``max_context`` drop their oldest whole timesteps until
-        the episode part holds at most ``overflow_keep`` of the room the prompt leaves; returns those rows.
-        Each row is cut on its own and only by its own sizes, so its context never depends on the batch."""
+        the episode part holds at most ``overflow_keep`` of the room the prompt leaves, and rows holding more than
+        their task's ``history_steps`` past timesteps drop the oldest beyond them; returns those rows. Each row is
+        cut on its own and only by its own sizes, so its context never depends on the batch."""
         cut = []
         for r in rows:
             row = self.rows[r]
             p = len(self.tasks[row.task].prompt)
             need = len(obs[r]) + (0 if self.parallel else self.tasks[row.task].n_act - 1)
             size = p + row.hist_tokens + need
-            if size <= self.max_context:
+            h = self.tasks[row.task].history_steps
+            keep = len(row.hist) if h is None else min(len(row.hist), h)
+            over = size > self.max_context
+            if not over and keep == len(row.hist):
                 continue
             target = max(p + need, int(p + self.overflow_keep * (self.max_context - p)))
-            while size > target and row.hist:
+            while row.hist and (len(row.hist) > keep or (over and size > target)):
                 n = sum(map(len, row.hist.popleft()))
                 size -= n
                 row.hist_tokens -= n

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gato.evaluate.config import SuiteConfig
+from gato.evaluate.config import SuiteConfig, history_steps_of
 from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
@@ -86,8 +86,11 @@ def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: in
     )
     timeout = cfg.timeout_s if cfg.timeout_s is not None else task.episode_timeout_s
     max_steps = task.max_episode_steps if cfg.max_steps is None else min(task.max_episode_steps, cfg.max_steps)
-    et = EvalTask(task_id, TaskContext(spec, prompt, text_tokenizer), max_steps, timeout, task.success_key, parallel)
+    history = history_steps_of(cfg.history_steps, task_id)
+    ctx = TaskContext(spec, prompt, text_tokenizer, history_steps=history)
+    et = EvalTask(task_id, ctx, max_steps, timeout, task.success_key, parallel)
     meta.update(
+        history_steps=history,
         has_expert=task.make_expert is not None,
         success_key=task.success_key,
         parallel_actions=parallel,
@@ -264,6 +267,8 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
             returns_source=refs[tid]["returns_source"],
         )
         tasks[tid].update(prompt=meta["prompt"], parallel_actions=meta["parallel_actions"], max_steps=meta["max_steps"])
+        if meta["history_steps"] is not None:
+            tasks[tid]["history_steps"] = meta["history_steps"]
         if meta["capped"]:
             tasks[tid]["card_returns_uncapped"] = meta.get("card_returns")
         videos = [r.video for r in eps if r.video]
@@ -317,6 +322,7 @@ def journal_key(cfg: SuiteConfig, ckpt: Path, prepared: dict[str, tuple[EvalTask
         | {k: getattr(cfg, k) for k in fields}
         | {"inputs": inputs}
         | ({} if cfg.continuous_decode == "mode" else {"continuous_decode": cfg.continuous_decode})
+        | ({} if not cfg.history_steps else {"history_steps": cfg.history_steps})
     )
 
 
