@@ -87,10 +87,8 @@ def arm_overrides(arm: str) -> dict:
     out["value_octaves"] = VALUE_OCTAVES if "vf" in parts else 0
     out["output_sigma"] = OUTPUT_SIGMA if "go" in parts else 0.0
     out["early_windows"] = EARLY_WINDOWS if "ew" in parts else 0.0
-    if on_preset:  # what the parts turn on, and nothing else
-        return {ARM_FLAGS[k]: out[ARM_FLAGS[k]] for k in parts if k != "nl"} | (
-            {"observation_lookup": False} if "nl" in parts else {}
-        )
+    if on_preset:  # what the parts turn on, and nothing else ('nl' sets observation_lookup False above)
+        return {ARM_FLAGS[k]: out[ARM_FLAGS[k]] for k in parts}
     return out
 
 

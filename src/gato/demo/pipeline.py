@@ -43,10 +43,10 @@ IQM 23.1 and 15.8 against 5.7 (docs/results.md, *On an AMD EPYC (fp32), and the 
 
 DEMO_CONTEXT = ("--prompt-tokens", "0", "--history-steps", "babyai/*=0", "control/*=0", "metaworld/*=0")
 """What the demo's policy sees (gato eval flags): no prompt, and in BabyAI, control and Meta-World only the current
-observation, not the episode's earlier timesteps; Sokoban keeps its history. On one demo checkpoint (AMD EPYC
-with AVX512-BF16, 10,944 steps) the paper's context (a 256-token prompt, then as much of the episode as fits) scored
-IQM 32.4, the current observation alone 49.6, with drawer-close -49.6 against 90.1 and Sokoban 6x6 7.9 against
--30.9 (docs/results.md, *What the policy sees*)."""
+observation, not the episode's earlier timesteps; Sokoban keeps its history (without it Sokoban 6x6 fell from 7.9
+to -30.9). On two demo checkpoints (AMD EPYC with AVX512-BF16, 10,944 and 10,427 steps) the paper's context (a
+256-token prompt, then as much of the episode as fits) scored IQM 32.4 and 36.7, these flags 50.0 and 40.7, with
+drawer-close -49.6 against 90.1 and 8.1 (docs/results.md, *What the policy sees*)."""
 
 
 @dataclass

@@ -110,7 +110,7 @@ class GatoEmbedding(nn.Module):
             obs = is_continuous(batch["tokens"]) & ~batch["is_action"]
             x = x.masked_fill(obs.unsqueeze(-1), 0.0)
         # With gradients the patch path runs also for P = 0, so every parameter is in the graph (DDP needs that);
-        # without them an empty path would add nothing at the cost of ~20 ops, a fifth of a one-token forward
+        # without them an empty path adds nothing, so deployment forwards skip its convolutions and norms
         if n_img or torch.is_grad_enabled():
             img = self.patch(patches.to(x.dtype))  # (P, D)
             img = img + self.patch_row(batch["patch_row"][is_image]) + self.patch_col(batch["patch_col"][is_image])
