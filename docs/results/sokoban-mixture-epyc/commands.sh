@@ -58,7 +58,7 @@ run() {  # NAME STEPS DATA-DIRS...
     --num-threads 2 --precision auto --seq-len 512 --batch-size 4 --zero-action-inputs --early-windows 0.5 \
     --out runs/sokmix/$name --steps $steps --save-every 1000 --no-progress
   .venv/bin/python bench/on_policy_agreement.py --checkpoint runs/sokmix/$name --data $D --tasks 'sokoban/*' \
-    --episodes 10 --no-progress | tail -1 > runs/sokmix/$name/agreement.json
+    --episodes 10 --no-progress | tail -1 > runs/sokmix/$name/sokoban_agreement.json
 }
 run alone66 600 $D/sokoban__Sokoban-6x6-1box
 run both 1200 $D/sokoban__Sokoban-6x6-1box $D/sokoban__Sokoban-7x7-2box
