@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from gato.demo.pipeline import MIN_EVAL_S, DemoConfig, run_demo, validate
+from gato.demo.pipeline import DEMO_KEEP_CHECKPOINTS, MIN_EVAL_S, DemoConfig, run_demo, validate
 from gato.train.checkpoint import latest_checkpoint
 from gato.utils.precision import resolve_precision
 
@@ -43,7 +43,8 @@ def test_short_demo_end_to_end(tmp_path):
     # on the clock the step count depends on the machine's load; the warm-up ends at 5% of the budget at the latest
     assert steps[-1] >= 4
     assert json.loads((latest / "config.json").read_text())["zero_action_inputs"]  # the demo's recipe
-    assert json.loads((latest / "trainer_state.json").read_text())["train_config"]["batch_size"] == 2
+    train_config = json.loads((latest / "trainer_state.json").read_text())["train_config"]
+    assert train_config["batch_size"] == 2 and train_config["keep_last"] == DEMO_KEEP_CHECKPOINTS
     assert {"collect", "train (first half)", "train (resumed, second half)", "evaluate"} <= set(cfg.timings)
     assert info["config"]["max_minutes"] >= MIN_EVAL_S / 60  # the evaluation's deadline: what the budget left
     lrs = [json.loads(line)["lr"] for line in (out / "run" / "metrics.jsonl").read_text().splitlines()]

@@ -17,7 +17,7 @@ D=runs/sokmix/d400
 .venv/bin/gato train --preset tiny --data $D --seed 0 --tokenizer $D/tokenizer/tokenizer.model --log-every 5 \
   --num-threads 2 --precision auto --seq-len 512 --batch-size 4 --domain-weights text=0.5 vision=0.5 \
   --zero-action-inputs --early-windows 0.5 --out runs/sokmix/levels400-run --steps 10000000 --schedule time \
-  --max-minutes $M --save-every 100 --resume --no-progress
+  --max-minutes $M --save-every 100 --keep-last 10 --resume --no-progress
 .venv/bin/gato eval --checkpoint runs/sokmix/levels400-run --tasks $TASKS --episodes 10 --data demo/data \
   --out runs/sokmix/levels400-run/eval --batch 32 --envs-per-worker 4 --seed 2000000000 --precision auto $CTX
 # the same on the demo's own data without stochastic depth, and with 400 levels and Sokoban at 3 times the weight
@@ -27,7 +27,7 @@ for arm in "sd0 demo/data --stochastic-depth 0" "sokw3 $D --domain-weights text=
   .venv/bin/gato train --preset tiny --data $data --seed 0 --tokenizer $data/tokenizer/tokenizer.model --log-every 5 \
     --num-threads 2 --precision auto --seq-len 512 --batch-size 4 --domain-weights text=0.5 vision=0.5 \
     --zero-action-inputs --early-windows 0.5 --out runs/sokmix/$name --steps 10000000 --schedule time \
-    --max-minutes $M --save-every 100 --resume --no-progress "$@"
+    --max-minutes $M --save-every 100 --keep-last 10 --resume --no-progress "$@"
   .venv/bin/gato eval --checkpoint runs/sokmix/$name --tasks $TASKS --episodes 10 --data demo/data \
     --out runs/sokmix/$name/eval --batch 32 --envs-per-worker 4 --seed 2000000000 --precision auto $CTX
 done

@@ -121,6 +121,10 @@ evaluation's deadline (``gato eval --max-minutes``) is what is left of the budge
 MIN_EVAL_S = 60.0
 """The evaluation's deadline when the earlier stages left less than this: a demo past its budget still scores."""
 BABYAI_EPISODE_FACTOR = 10
+DEMO_KEEP_CHECKPOINTS = 10
+"""Checkpoints the demo's run keeps (``gato train --keep-last``): a ``tiny`` checkpoint with its optimizer state is
+77 MB, and a 30-minute demo on an AVX512-BF16 CPU saves ~115 of them (8.7 GB) at one per 100 steps; ten are what
+averaging the last checkpoints took (docs/results.md)."""
 DEMO_SEQ_LEN = 512
 DEMO_ENTRIES = {"data", "run", "eval", "calibration", "report.md", "training_loss.png"}
 """What a demo directory holds (``calibration``: a timing run's directory, which older demos wrote): ``--fresh``
@@ -249,6 +253,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         f"{train_s / 60:.3f}",
         "--save-every",
         "100",
+        "--keep-last",
+        str(DEMO_KEEP_CHECKPOINTS),
         "--resume",
     ]
     with Stage(cfg, "train (first half)"):
