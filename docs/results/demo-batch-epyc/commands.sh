@@ -16,7 +16,7 @@ if [ "${TRAIN:-1}" = 1 ] && [ ! -f $W/model.safetensors ] && [ ! -d $EVAL_DIR ];
   M=${M:?set M to the demo training minutes (report.md)}
   .venv/bin/gato train --preset tiny --data $D --seed 0 --tokenizer $D/tokenizer/tokenizer.model --log-every 5 \
     --num-threads 2 --precision auto --seq-len 512 --domain-weights text=0.5 vision=0.5 --zero-action-inputs \
-    --out $W --steps 10000000 --schedule time --max-minutes $M --save-every 100 --resume --no-progress $EXTRA \
+    --out $W --steps 10000000 --schedule time --max-minutes $M --save-every 100 --keep-last 10 --resume --no-progress $EXTRA \
     2>&1 | grep -v Location | tail -3
 fi
 .venv/bin/gato eval --checkpoint $W --tasks $TASKS --episodes $EPISODES --data $D --out $EVAL_DIR --batch 32 \
