@@ -6,6 +6,7 @@ fields' help (:mod:`gato.utils.config_cli`) stays fast.
 
 from __future__ import annotations
 
+import fnmatch
 from dataclasses import MISSING, dataclass
 
 from gato.utils.config_cli import option
@@ -124,7 +125,5 @@ def history_rules(rules: list[str] | None) -> list[tuple[str, int]]:
 
 def history_steps_of(rules: list[str] | None, task_id: str) -> int | None:
     """The past timesteps ``task_id``'s context keeps under ``--history-steps`` (None: no limit)."""
-    import fnmatch
-
     hits = [n for pattern, n in history_rules(rules) if fnmatch.fnmatchcase(task_id, pattern)]
     return hits[-1] if hits else None
