@@ -501,6 +501,13 @@ def main() -> None:
     ap.add_argument("--max-context", type=int, default=None, help="default: the checkpoint's training seq_len")
     ap.add_argument("--prompt-tokens", type=int, default=None, help="default: half the context, as gato eval")
     ap.add_argument(
+        "--history-steps",
+        nargs="+",
+        default=None,
+        metavar="[PATTERN=]N",
+        help="past timesteps the policy keeps, as gato eval --history-steps (make demo: the DEMO_CONTEXT rules)",
+    )
+    ap.add_argument(
         "--reference-episodes",
         type=int,
         default=5,
@@ -577,6 +584,7 @@ def main() -> None:
             data=str(d.parent),
             temperature=args.temperature,
             prompt_tokens=args.prompt_tokens,
+            history_steps=args.history_steps,
             max_steps=args.max_steps,
             precision=precision,
         )

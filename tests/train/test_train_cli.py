@@ -129,3 +129,22 @@ def test_auto_precision_is_resolved_once_printed_first_and_recorded(tmp_path, ca
     assert first == "gato train: precision: fp32 (auto: CPU 'AMD EPYC' has no AMX or AVX512-BF16)"
     state = json.loads((tmp_path / "checkpoint-1" / "trainer_state.json").read_text())
     assert state["train_config"]["precision"] == "fp32"  # the resolved value, never "auto"
+
+
+def test_history_steps_flag_reaches_the_sampler_and_bad_rules_are_refused(monkeypatch):
+    import gato.data.sampler as sampler_mod
+    from gato.train.distributed import DistInfo
+    from gato.train.loop import build_sampler
+
+    argv = "train --preset debug --data d --out o --history-steps babyai/*=0 control/*=2".split()
+    cfg = from_args(build_parser().parse_args(argv))
+    assert cfg.to_dict()["history_steps"] == ["babyai/*=0", "control/*=2"]
+    seen = {}
+    monkeypatch.setattr(sampler_mod, "MixtureSampler", lambda dirs, **kw: seen.update(kw))
+    build_sampler(cfg.resolved(), DistInfo())
+    assert seen["history_steps"] == ["babyai/*=0", "control/*=2"]
+    build_sampler(TrainConfig(out="o", preset="debug", data=("d",)).resolved(), DistInfo())
+    assert seen["history_steps"] == []  # unlimited: the paper's context
+    for bad in ("babyai/*=x", "babyai/*=-1", ""):
+        with pytest.raises(ValueError, match="--history-steps"):
+            TrainConfig(out="o", preset="debug", data=("d",), history_steps=(bad,)).resolved()

@@ -65,3 +65,24 @@ def test_fine_tuning_does_not_compile_unless_asked():
     ft = dict(out="r", preset="tiny", finetune=True, init_from="ckpt")
     assert TrainConfig(**ft).resolved().compile is False
     assert TrainConfig(**ft, compile=True).resolved().compile is True
+
+
+def test_blocks_compiled_for_masked_batches_do_not_compile_again_on_a_real_mask():
+    from gato.model.modeling_gato import history_mask
+
+    model = GatoModel(get_preset("debug", stochastic_depth=0.0))
+    assert compile_blocks(model, 2, 16, torch.autocast("cpu", enabled=False), masked=True) is not None
+    act = torch.zeros(2, 16, dtype=torch.bool)
+    act[:, 3::4] = True  # timesteps of 4 tokens, the last one an action
+    mask = history_mask(act, torch.tensor([0, 16]))
+    x = torch.randn(2, 16, model.config.d_model, requires_grad=True)
+    with torch._dynamo.config.patch(error_on_recompile=True):
+        for i, block in enumerate(model.blocks):
+            x = block(x, None, i, mask, None if not model.config.rope else _rot(model, 2, 16))
+    x.sum().backward()
+
+
+def _rot(model, b, t):
+    from gato.model.modeling_gato import rotary_tables
+
+    return rotary_tables(torch.arange(t).expand(b, t), model.config.head_dim, model.config.rope_base)

@@ -40,6 +40,13 @@ and the rest is steady state (a Meta-World arm reaches its goal in ~30-60 of 500
 deciding steps get a tenth of the windows; episodes no longer than ``early_steps`` are unaffected. The
 extra draw happens only when ``q > 0``, so the default's batches are the uniform reading's, bit for bit.
 
+``history_steps`` (beyond the paper; ``gato eval --history-steps`` rules, ``N`` or ``PATTERN=N``) gives each
+batch a ``"history"`` (B,) entry: the past timesteps a row's tokens may attend to (``seq_len`` for the tasks no
+rule matches), which :func:`gato.model.modeling_gato.history_mask` turns into the attention mask. A task
+deployed on its current observation alone (``--history-steps TASK=0``) then trains on the same context: every
+timestep of a window is one example of "observation in, action out", where causal windows train it almost
+only with a history it will not have. Without rules the batches are the unlimited reading's, bit for bit.
+
 ``train`` goes to :func:`collate` (patch positions sampled from their intervals, else interval means,
 appendix C.3). Prompt tokens keep their loss masks (actions and text are targets in the prompt too).
 ``obs_text_targets=False`` removes textual observations (BabyAI's mission) from the targets, leaving actions
@@ -64,6 +71,7 @@ from gato.data.formats import TaskData, get_format, load_episode_task
 from gato.data.store import find_task_dirs, read_card
 from gato.tokenizers.constants import KIND_TEXT
 from gato.tokenizers.sequence import TokenSequence, collate
+from gato.utils.history import history_steps_of
 
 PROMPT_MAX_FRACTION = 0.5
 MAX_PACKED = 256  # episodes packed into one window at most (a task of many one-token episodes stays bounded)
@@ -140,6 +148,7 @@ class MixtureSampler:
         pack: bool = False,
         early_windows: float = 0.0,
         early_steps: int = 64,
+        history_steps=None,
     ):
         if seq_len < 2 or batch_size < 1:
             raise ValueError(f"seq_len={seq_len} must be >= 2 and batch_size={batch_size} >= 1")
@@ -190,6 +199,9 @@ class MixtureSampler:
         if np.any(w < 0) or not w.sum() > 0:
             raise ValueError(f"domain_weights must be >= 0 with a positive sum, got {dict(zip(self.domains, w))}")
         self.domain_probs = w / w.sum()
+        self.history_steps = list(history_steps or [])
+        limits = [history_steps_of(self.history_steps, t.task_id) for t in self.tasks]  # raises on a bad rule
+        self.task_history = [self.seq_len if n is None else n for n in limits]  # (tasks,) past timesteps a row sees
         self._step = 0
 
     # ---- sampling -----------------------------------------------------------------------------------------
@@ -283,6 +295,8 @@ class MixtureSampler:
         plans, rng = self._plan(i)
         out = collate([self.build(p) for p in plans], self.seq_len, train=self.train, rng=rng)
         out["domain"] = torch.tensor([p.domain for p in plans], dtype=torch.long)
+        if self.history_steps:
+            out["history"] = torch.tensor([self.task_history[p.task] for p in plans], dtype=torch.long)  # (B,)
         return out
 
     def next_batch(self) -> dict:

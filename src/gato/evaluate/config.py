@@ -6,11 +6,11 @@ fields' help (:mod:`gato.utils.config_cli`) stays fast.
 
 from __future__ import annotations
 
-import fnmatch
 from dataclasses import MISSING, dataclass
 
 from gato.utils.config_cli import option
 from gato.utils.decoding import DECODES
+from gato.utils.history import history_rules, history_steps_of  # noqa: F401 (re-exported)
 from gato.utils.precision import PRECISIONS
 from gato.utils.seeds import EVAL_SEED_BASE
 
@@ -110,20 +110,3 @@ class SuiteConfig:
         history_rules(self.history_steps)  # raises naming the flag and the bad rule
         if self.data is not None:
             data_dir_kind(self.data, "--data")  # a dataset root or one task's directory
-
-
-def history_rules(rules: list[str] | None) -> list[tuple[str, int]]:
-    """``--history-steps`` rules as ``(glob, steps)`` pairs (a bare ``N`` is ``('*', N)``)."""
-    out = []
-    for rule in rules or []:
-        pattern, _, n = rule.rpartition("=")
-        if not n.isdigit():
-            raise ValueError(f"--history-steps {rule}: each rule is N or PATTERN=N with N an integer >= 0")
-        out.append((pattern or "*", int(n)))
-    return out
-
-
-def history_steps_of(rules: list[str] | None, task_id: str) -> int | None:
-    """The past timesteps ``task_id``'s context keeps under ``--history-steps`` (None: no limit)."""
-    hits = [n for pattern, n in history_rules(rules) if fnmatch.fnmatchcase(task_id, pattern)]
-    return hits[-1] if hits else None

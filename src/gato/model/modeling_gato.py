@@ -86,6 +86,27 @@ def apply_rotary(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch
     return out.to(x.dtype) if x.shape[-1] == 2 * h else torch.cat([out.to(x.dtype), x[..., 2 * h :]], dim=-1)
 
 
+def timestep_index(is_action: torch.Tensor) -> torch.Tensor:
+    """(B, T) index of each token's timestep in its row: a timestep starts at a non-action token that follows an
+    action token (§2.1: observation tokens, the separator, then the action's tokens). Rows without actions (text,
+    images) are one timestep."""
+    starts = ~is_action[:, 1:] & is_action[:, :-1]  # (B, T-1)
+    return torch.cat([starts.new_zeros(starts.shape[0], 1, dtype=torch.long), starts.long().cumsum(1)], 1)
+
+
+def history_mask(is_action: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+    """(B, 1, T, T) attention mask (True: attend) of training rows whose context keeps at most ``history[b]``
+    (B,) past timesteps: causal, and a token of timestep k sees only timesteps k - history[b] .. k. The training
+    twin of ``gato eval --history-steps``: with 0, an action is predicted from its own timestep alone, as a
+    deployment context that holds the current observation only does. Every query sees itself, so no row is
+    empty."""
+    step = timestep_index(is_action)  # (B, T)
+    t = step.shape[1]
+    behind = step[:, :, None] - step[:, None, :]  # (B, T, T): query's timestep minus key's
+    causal = torch.ones(t, t, dtype=torch.bool, device=step.device).tril()
+    return (causal & (behind <= history.to(step.device)[:, None, None])).unsqueeze(1)
+
+
 def drop_path(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     """Stochastic depth (Huang et al. 2016): drop the whole residual branch per sample with probability p.
 
@@ -190,18 +211,21 @@ class GatoModel(nn.Module):
     ) -> GatoOutput:
         """Run on a batch dict (``docs/design.md``).
 
-        Without a cache attention is plain causal: training batches pad only at the end, so ``valid`` is
-        not needed. With ``cache`` the batch is the next chunk of tokens (prefill or one token) of the
-        cached window; its keys/values are appended and ``batch['valid']`` (if present) marks which chunk
-        slots later tokens may attend to. ``logits``: 'targets' (only where the next token is a loss
-        target, §2.3), 'all', 'last' or 'none'. ``vocab_range=(a, b)`` projects onto ids ``[a, b)`` only
-        (column ``i`` is id ``a + i``; no loss): a policy sampling actions needs only the action ids.
+        Without a cache attention is plain causal (training batches pad only at the end, so ``valid`` is
+        not needed), or :func:`history_mask`'s where the batch has ``history`` (B,). With ``cache`` the batch
+        is the next chunk of tokens (prefill or one token) of the cached window; its keys/values are appended
+        and ``batch['valid']`` (if present) marks which chunk slots later tokens may attend to. ``logits``:
+        'targets' (only where the next token is a loss target, §2.3), 'all', 'last' or 'none'.
+        ``vocab_range=(a, b)`` projects onto ids ``[a, b)`` only (column ``i`` is id ``a + i``; no loss): a
+        policy sampling actions needs only the action ids.
         """
         if logits not in ("targets", "all", "last", "none"):
             raise ValueError(f"logits must be 'targets', 'all', 'last' or 'none', got {logits!r}")
         x = self.embed(batch)  # (B, T, D)
         b, t, _ = x.shape
         mask = None
+        if cache is None and "history" in batch:  # training rows of a limited context (sampler history_steps)
+            mask = history_mask(batch["is_action"], batch["history"])  # (B, 1, T, T)
         if cache is not None:
             if cache.active_rows != b:
                 raise ValueError(f"cache has {cache.active_rows} rows in use (KVCache.use_rows) != batch size {b}")

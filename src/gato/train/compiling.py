@@ -18,10 +18,11 @@ import torch
 from gato.model.modeling_gato import GatoModel, rotary_tables
 
 
-def compile_blocks(model: GatoModel, batch_size: int, seq_len: int, autocast) -> float | None:
+def compile_blocks(model: GatoModel, batch_size: int, seq_len: int, autocast, masked: bool = False) -> float | None:
     """Compile ``model``'s blocks in place and warm them up on a (batch_size, seq_len) dummy batch under
-    ``autocast`` (a context manager). Returns the seconds the compilation took, or ``None`` (with a warning and
-    every block eager again) if it failed."""
+    ``autocast`` (a context manager), with an attention mask where the batches bring one (``masked``: the
+    sampler's ``history_steps``), so no step compiles again. Returns the seconds the compilation took, or
+    ``None`` (with a warning and every block eager again) if it failed."""
     cfg, device = model.config, next(model.parameters()).device
     blocks = list(model.blocks)
     t0, was_training = time.perf_counter(), model.training
@@ -34,11 +35,15 @@ def compile_blocks(model: GatoModel, batch_size: int, seq_len: int, autocast) ->
             if cfg.rope:
                 pos = torch.arange(seq_len, device=device).expand(batch_size, seq_len)
                 rot = rotary_tables(pos, cfg.head_dim, cfg.rope_base)
+            mask = None
+            if masked:
+                causal = torch.ones(seq_len, seq_len, dtype=torch.bool, device=device).tril()
+                mask = causal.expand(batch_size, 1, -1, -1).contiguous()  # (B, 1, T, T), a real batch's layout
             model.train()
             with autocast:
                 h = x
                 for i, block in enumerate(blocks):
-                    h = block(h, None, i, None, rot)
+                    h = block(h, None, i, mask, rot)
             h.float().sum().backward()
     except Exception as e:  # noqa: BLE001 - any backend failure means: train eager
         for block in blocks:

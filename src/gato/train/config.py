@@ -12,6 +12,7 @@ from dataclasses import MISSING, asdict, dataclass, replace
 
 from gato.model.configuration_gato import PAPER_PRESETS, PRESETS
 from gato.utils.config_cli import add_config_arguments, config_from_args, option
+from gato.utils.history import history_rules
 from gato.utils.precision import PRECISIONS
 
 # Per-preset defaults: max_lr, warmup_steps, decay_steps (None = run length), global batch, seq_len, whether
@@ -191,6 +192,14 @@ class TrainConfig:
         "(0: uniform starts, the paper's reading; gato.data.sampler)",
     )
     early_steps: int = option(64, "the timesteps --early-windows draws its starts from")
+    history_steps: tuple[str, ...] = option(
+        (),
+        "past timesteps a training token may attend to, per task, as gato eval --history-steps: N for every task "
+        "or PATTERN=N for the tasks matching a glob (the last matching rule wins); 0 trains an action from its own "
+        "timestep alone, the context gato eval --history-steps TASK=0 deploys (default: unlimited, the paper)",
+        nargs="+",
+        metavar="[PATTERN=]N",
+    )
     live_vocab: bool | None = option(
         None,
         "the output leaves out the text ids past the text tokenizer's size (past the 1,024 discrete ids without "
@@ -291,6 +300,7 @@ class TrainConfig:
             ]
         )
         self.domain_weight_map()
+        history_rules(self.history_steps)  # raises naming the flag and the bad rule
         if self.schedule == "time" and self.max_minutes <= 0:
             raise ValueError("--schedule time needs --max-minutes M (the training-time budget the cosine spans)")
         if self.finetune and not (self.init_from or self.resume):
@@ -315,7 +325,7 @@ class TrainConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["data"], d["domain_weights"] = list(d["data"]), list(d["domain_weights"])
-        d["tasks_module"] = list(d["tasks_module"])
+        d["tasks_module"], d["history_steps"] = list(d["tasks_module"]), list(d["history_steps"])
         return d
 
 

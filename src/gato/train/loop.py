@@ -52,6 +52,7 @@ def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
         pack=cfg.pack,
         early_windows=cfg.early_windows,
         early_steps=cfg.early_steps,
+        history_steps=list(cfg.history_steps),
         domain_weights=cfg.domain_weight_map() or None,
     )
 
@@ -174,7 +175,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
         torch.autocast(device_type=info.device.type, dtype=torch.bfloat16) if cfg.precision == "bf16" else nullcontext()
     )
     if cfg.compile:  # in place: parameter names, checkpoints and the optimizer see the eager modules
-        took = compile_blocks(model, per_rank, cfg.seq_len, autocast)
+        took = compile_blocks(model, per_rank, cfg.seq_len, autocast, masked=bool(cfg.history_steps))
         if took is not None and info.is_main:
             print(f"gato train: compiled the {mc.n_layer} blocks in {took:.1f} s (--no-compile: eager)", flush=True)
     torch.manual_seed(cfg.seed + 1 + info.rank)  # dropout / stochastic depth draws differ per rank
