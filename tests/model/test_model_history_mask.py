@@ -13,7 +13,7 @@ from gato_data_toy_tasks import write_synthetic_task  # noqa: E402
 
 from gato.data.sampler import MixtureSampler  # noqa: E402
 from gato.model import GatoModel, get_preset  # noqa: E402
-from gato.model.modeling_gato import history_mask, timestep_index  # noqa: E402
+from gato.model.masks import history_mask, timestep_index  # noqa: E402
 from gato.tokenizers.sequence import collate  # noqa: E402
 
 # the CPU presets' additions that look at a timestep's tokens: the value term, the separator's summary

@@ -68,7 +68,7 @@ def test_fine_tuning_does_not_compile_unless_asked():
 
 
 def test_blocks_compiled_for_masked_batches_do_not_compile_again_on_a_real_mask():
-    from gato.model.modeling_gato import history_mask
+    from gato.model.masks import history_mask
 
     model = GatoModel(get_preset("debug", stochastic_depth=0.0))
     assert compile_blocks(model, 2, 16, torch.autocast("cpu", enabled=False), masked=True) is not None

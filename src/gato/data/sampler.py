@@ -42,7 +42,7 @@ extra draw happens only when ``q > 0``, so the default's batches are the uniform
 
 ``history_steps`` (beyond the paper; ``gato eval --history-steps`` rules, ``N`` or ``PATTERN=N``) gives each
 batch a ``"history"`` (B,) entry: the past timesteps a row's tokens may attend to (``seq_len`` for the tasks no
-rule matches), which :func:`gato.model.modeling_gato.history_mask` turns into the attention mask. A task
+rule matches), which :func:`gato.model.masks.history_mask` turns into the attention mask. A task
 deployed on its current observation alone (``--history-steps TASK=0``) then trains on the same context: every
 timestep of a window is one example of "observation in, action out", where causal windows train it almost
 only with a history it will not have. Without rules the batches are the unlimited reading's, bit for bit.

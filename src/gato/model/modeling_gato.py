@@ -26,6 +26,7 @@ from gato.model.embedding import (  # noqa: F401 (re-exported: the model's publi
     value_features,
 )
 from gato.model.kv_cache import KVCache
+from gato.model.masks import history_mask
 from gato.tokenizers.constants import CONTINUOUS_BINS, CONTINUOUS_OFFSET, TEXT_VOCAB
 
 WEIGHTS_FILE = "model.safetensors"
@@ -84,27 +85,6 @@ def apply_rotary(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch
     x1, x2 = x[..., :h].float(), x[..., h : 2 * h].float()
     out = torch.cat([x1 * cos - x2 * sin, x2 * cos + x1 * sin], dim=-1)
     return out.to(x.dtype) if x.shape[-1] == 2 * h else torch.cat([out.to(x.dtype), x[..., 2 * h :]], dim=-1)
-
-
-def timestep_index(is_action: torch.Tensor) -> torch.Tensor:
-    """(B, T) index of each token's timestep in its row: a timestep starts at a non-action token that follows an
-    action token (§2.1: observation tokens, the separator, then the action's tokens). Rows without actions (text,
-    images) are one timestep."""
-    starts = ~is_action[:, 1:] & is_action[:, :-1]  # (B, T-1)
-    return torch.cat([starts.new_zeros(starts.shape[0], 1, dtype=torch.long), starts.long().cumsum(1)], 1)
-
-
-def history_mask(is_action: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
-    """(B, 1, T, T) attention mask (True: attend) of training rows whose context keeps at most ``history[b]``
-    (B,) past timesteps: causal, and a token of timestep k sees only timesteps k - history[b] .. k. The training
-    twin of ``gato eval --history-steps``: with 0, an action is predicted from its own timestep alone, as a
-    deployment context that holds the current observation only does. Every query sees itself, so no row is
-    empty."""
-    step = timestep_index(is_action)  # (B, T)
-    t = step.shape[1]
-    behind = step[:, :, None] - step[:, None, :]  # (B, T, T): query's timestep minus key's
-    causal = torch.ones(t, t, dtype=torch.bool, device=step.device).tril()
-    return (causal & (behind <= history.to(step.device)[:, None, None])).unsqueeze(1)
 
 
 def drop_path(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
