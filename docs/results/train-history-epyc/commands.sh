@@ -3,6 +3,7 @@
 # times a measured speed-up), with EXTRA added to gato train; then the demo's evaluation (DEMO_CONTEXT, 10
 # episodes a task on the evaluation seeds). Run from the repository root after make demo.
 #   W=runs/h0 STEPS=11425 EXTRA="--history-steps babyai/*=0 control/*=0 metaworld/*=0" bash THIS
+#   W=runs/h0_s1 STEPS=11425 SEED=1 EXTRA="--history-steps babyai/*=0 control/*=0 metaworld/*=0" bash THIS
 #   W=runs/h0s256 STEPS=14100 EXTRA="--history-steps babyai/*=0 control/*=0 metaworld/*=0 --seq-len 256 --batch-size 8" bash THIS
 # A step count instead of the demo's clock keeps a run comparable while other work shares the CPU.
 set -e
