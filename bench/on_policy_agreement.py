@@ -240,13 +240,24 @@ class Tally:
 
 
 def on_policy_episodes(
-    task, policy, make_labeller, *, episodes: int, seed: int, max_steps: int, policy_task: str = "task", bar=None
+    task,
+    policy,
+    make_labeller,
+    *,
+    episodes: int,
+    seed: int,
+    max_steps: int,
+    policy_task: str = "task",
+    bar=None,
+    on_step=None,
 ) -> dict:
     """Run ``episodes`` episodes of ``task`` in lockstep, ``policy`` acting (BatchedPolicy's ``reset(rows, task,
     seeds)`` / ``step({row: obs})`` / ``release(rows)``, one row per episode), a fresh labeller per episode
     labelling every visited state. Episode ``i``: env reset and policy seeded with ``seed + i`` (as
     ``gato eval``), at most ``min(max_steps, task.max_episode_steps)`` steps. Returns :class:`Tally`'s figures
-    plus ``episodes``, ``returns``, ``lengths``, ``success_rate``, ``label_errors`` and ``expert_restarts``."""
+    plus ``episodes``, ``returns``, ``lengths``, ``success_rate``, ``label_errors`` and ``expert_restarts``.
+    ``on_step(row, t, obs, action, label, return_so_far)``, if given, sees every step before the env takes it
+    (``bench/trace_episode.py`` prints them)."""
     cap = min(int(max_steps), int(task.max_episode_steps))
     envs = [task.make_env() for _ in range(episodes)]
     tally = Tally(envs[0].action_space)
@@ -273,6 +284,8 @@ def on_policy_episodes(
             done = []
             for i in list(obs):
                 tally.add(actions[i], labels[i])
+                if on_step is not None:
+                    on_step(i, lengths[i], obs[i], actions[i], labels[i], returns[i])
                 obs[i], reward, terminated, truncated, info = envs[i].step(actions[i])
                 labellers[i].taken(actions[i])
                 returns[i] += float(reward)

@@ -9,8 +9,9 @@ bot) and the return so far. A policy that never leaves an expert's first phase, 
     python bench/trace_episode.py --checkpoint demo/run --data demo/data --task metaworld/drawer-close-v3 \\
         --prompt-tokens 0 --history-steps 0
 
+The episode runs through ``on_policy_agreement.on_policy_episodes`` (the same seeding, labelling and figures).
 Ends with one JSON line: the episode's return, length and success, the policy's mean absolute error against the
-labels per action dimension (Box actions) or agreement (discrete actions), and the machine.
+labels per action dimension in [-1, 1] units (Box actions) or agreement (discrete actions), and the machine.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import json
 import numpy as np
 from _checkpoint import load_for_diagnosis
 from _machine import machine_info
-from on_policy_agreement import env_rng_kept, labeller_factory, precision_of
+from on_policy_agreement import labeller_factory, on_policy_episodes, precision_of
 
 
 def main() -> None:
@@ -77,43 +78,26 @@ def main() -> None:
     make_labeller, how = labeller_factory(task)
     if make_labeller is None:
         raise SystemExit(f"--task {args.task}: no expert labels its states ({how})")
-    env = task.make_env()
-    box = type(env.action_space).__name__ == "Box"  # gymnasium.spaces.Box: continuous actions
     print(f"precision {precision} ({why}) | {ckpt} | seed {seed} | labels: {how}", flush=True)
-    chosen, labels, ret, success, t = [], [], 0.0, False, 0
-    try:
-        obs, info = env.reset(seed=seed)
-        env.action_space.seed(seed)
-        labeller = make_labeller()
-        with env_rng_kept(env):
-            labeller.reset(env, obs, info)
-        policy.reset([0], args.task, seeds=[seed])
-        for t in range(min(args.max_steps, task.max_episode_steps)):
-            with env_rng_kept(env):
-                label = labeller.label(obs)
-            action = policy.step({0: obs})[0]
-            if t < 5 or t % args.every == 0:
-                o = np.asarray(obs, dtype=float).ravel()[: args.obs_dims].round(3).tolist()
-                act, lab = (np.asarray(x, dtype=float).round(2).tolist() for x in (action, label))
-                print(f"{t:4d} obs {o} action {act} expert {lab} return {ret:.2f}", flush=True)
-            chosen.append(np.asarray(action, dtype=float))
-            labels.append(np.asarray(label, dtype=float))
-            obs, reward, terminated, truncated, info = env.step(action)
-            labeller.taken(action)
-            ret += float(reward)
-            success = success or bool(task.success_key and info.get(task.success_key))
-            if terminated or truncated:
-                break
-    finally:
-        env.close()
-    a, e = np.stack(chosen), np.stack(labels)
+
+    def show(row, t, obs, action, label, ret) -> None:
+        if t < 5 or t % args.every == 0:
+            o = np.asarray(obs, dtype=float).ravel()[: args.obs_dims].round(3).tolist()
+            act = np.asarray(action, dtype=float).round(2).tolist()
+            lab = None if label is None else np.asarray(label, dtype=float).round(2).tolist()
+            print(f"{t:4d} obs {o} action {act} expert {lab} return {ret:.2f}", flush=True)
+
+    fig = on_policy_episodes(
+        task, policy, make_labeller, episodes=1, seed=seed, max_steps=args.max_steps, policy_task=args.task,
+        on_step=show,
+    )  # fmt: skip
+    ret, length, success = fig["returns"][0], fig["lengths"][0], fig["success_rate"] == 1.0
     out = dict(bench="trace_episode", task=args.task, seed=seed, checkpoint=str(ckpt), precision=precision)
-    out.update(episode_return=ret, length=t + 1, success=success)
-    if box:
-        out["mean_abs_error_per_dim"] = np.abs(a - e).reshape(len(a), -1).mean(0).round(4).tolist()
-    else:
-        out["agreement"] = float(np.mean(np.all(a.reshape(len(a), -1) == e.reshape(len(e), -1), axis=1)))
-    print(f"return {ret:.2f}, {t + 1} steps, success {success}", flush=True)
+    out.update(episode_return=ret, length=length, success=success, labelled_steps=fig["labelled_steps"])
+    for key in ("mean_abs_error_per_dim", "agreement"):  # Box actions in [-1, 1] units / discrete actions
+        if key in fig:
+            out[key] = fig[key]
+    print(f"return {ret:.2f}, {length} steps, success {success}", flush=True)
     print(json.dumps({**out, "machine": machine_info()}))
 
 

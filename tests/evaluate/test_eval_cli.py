@@ -457,7 +457,7 @@ def test_collection_overlap_covers_the_stored_and_failed_expert_episodes():
 
 
 def test_history_rules_pick_the_last_matching_rule():
-    from gato.evaluate.config import history_steps_of
+    from gato.utils.history import history_steps_of
 
     rules = ["2", "control/*=0", "control/Cart*=5"]
     assert history_steps_of(rules, "babyai/BabyAI-GoToLocal-v0") == 2

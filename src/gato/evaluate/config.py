@@ -10,7 +10,7 @@ from dataclasses import MISSING, dataclass
 
 from gato.utils.config_cli import option
 from gato.utils.decoding import DECODES
-from gato.utils.history import history_rules, history_steps_of  # noqa: F401 (re-exported)
+from gato.utils.history import history_rules
 from gato.utils.precision import PRECISIONS
 from gato.utils.seeds import EVAL_SEED_BASE
 

@@ -27,11 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gato.evaluate.config import SuiteConfig, history_steps_of
+from gato.evaluate.config import SuiteConfig
 from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
 from gato.inference.checkpoint import default_max_context, load_pretrained, resolve_checkpoint  # noqa: F401
+from gato.utils.history import history_steps_of
 from gato.utils.precision import precision_line, resolve_precision
 from gato.utils.seeds import collection_overlap
 

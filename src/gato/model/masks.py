@@ -22,6 +22,6 @@ def history_mask(is_action: torch.Tensor, history: torch.Tensor) -> torch.Tensor
     empty."""
     step = timestep_index(is_action)  # (B, T)
     t = step.shape[1]
-    behind = step[:, :, None] - step[:, None, :]  # (B, T, T): query's timestep minus key's
+    first = step - history.to(step.device)[:, None]  # (B, T): the oldest timestep each query may see
     causal = torch.ones(t, t, dtype=torch.bool, device=step.device).tril()
-    return (causal & (behind <= history.to(step.device)[:, None, None])).unsqueeze(1)
+    return (causal & (step[:, None, :] >= first[:, :, None])).unsqueeze(1)  # no (B, T, T) integer tensor

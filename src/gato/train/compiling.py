@@ -15,6 +15,7 @@ import warnings
 
 import torch
 
+from gato.model.masks import history_mask
 from gato.model.modeling_gato import GatoModel, rotary_tables
 
 
@@ -36,9 +37,9 @@ def compile_blocks(model: GatoModel, batch_size: int, seq_len: int, autocast, ma
                 pos = torch.arange(seq_len, device=device).expand(batch_size, seq_len)
                 rot = rotary_tables(pos, cfg.head_dim, cfg.rope_base)
             mask = None
-            if masked:
-                causal = torch.ones(seq_len, seq_len, dtype=torch.bool, device=device).tril()
-                mask = causal.expand(batch_size, 1, -1, -1).contiguous()  # (B, 1, T, T), a real batch's layout
+            if masked:  # what the model builds for a real batch: one timestep a row, every row unlimited
+                no_action = torch.zeros(batch_size, seq_len, dtype=torch.bool, device=device)
+                mask = history_mask(no_action, torch.full((batch_size,), seq_len, device=device))  # (B, 1, T, T)
             model.train()
             with autocast:
                 h = x
