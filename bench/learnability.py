@@ -12,7 +12,8 @@ Arms (``--arms``): comma-separated subsets of ``ve`` (value embedding), ``vo`` (
 ``za`` (zero action inputs), ``ls`` (a Gaussian label over neighbouring bins for continuous actions), ``ke``
 (modality embedding), ``ot`` (observation text as a target), ``pk`` (packed windows), ``nl`` (no lookup row
 for continuous observations), ``ew`` (half the windows start in an episode's first 64 timesteps, ``gato train
---early-windows 0.5``); ``base`` is the paper's literal reading (none of them); ``preset`` is the preset's
+--early-windows 0.5``), ``so`` (observation tokens read through the timestep summary only, ``gato train
+--summary-only``; with ``ts``); ``base`` is the paper's literal reading (none of them); ``preset`` is the preset's
 defaults, and ``preset+P+...`` the preset's defaults with parts ``P...`` turned on. Each arm of each task is a
 separate run in ``--work/runs``; a finished run or evaluation is reused when the bench is run again, so an
 interrupted bench continues. ``--decodes`` evaluates each run with several greedy decodes of continuous
@@ -61,6 +62,7 @@ ARM_FLAGS = {
     "pk": "pack",
     "nl": "observation_lookup",  # inverted below: the arm drops the lookup row
     "ts": "timestep_summary",
+    "so": "summary_only",  # needs ts: observation tokens leave the sequence after the summary
     "vf": "value_octaves",  # an int below: the arm sets VALUE_OCTAVES
     "go": "output_sigma",  # a float below: the arm sets OUTPUT_SIGMA
     "ew": "early_windows",  # a float below: the arm sets EARLY_WINDOWS (a sampler option, not the model's)

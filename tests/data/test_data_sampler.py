@@ -292,3 +292,30 @@ def test_packing_leaves_text_streams_alone(tmp_path):
     text = [t.task_id for t in s.tasks].index("text/docs")
     for i in range(5):
         assert all(not p.packed for p in s.plan_batch(i) if p.task == text)
+
+
+def test_summary_only_windows_hold_seq_len_kept_tokens_and_whole_observations(data):
+    # a summary_only model keeps all but discrete and continuous observation tokens: its windows are measured in
+    # those, so a window holds seq_len of them plus every observation token of its timesteps
+    kw = dict(seq_len=96, batch_size=24, seed=5, pack=True)
+    s = MixtureSampler([str(data)], summary_only=True, **kw)
+    plain = MixtureSampler([str(data)], **kw).next_batch()
+    batch = s.next_batch()
+    obs = ((batch["kind"] == C.KIND_DISCRETE) | (batch["kind"] == C.KIND_CONTINUOUS)) & ~batch["is_action"]
+    kept = (batch["valid"] & ~obs).sum(1)
+    assert bool((kept == 96).all())  # packing fills every window to seq_len kept tokens
+    assert batch["tokens"].shape[1] > 96 and plain["tokens"].shape[1] == 96  # observation tokens come on top
+    assert int(batch["loss_mask"].sum()) > 1.5 * int(plain["loss_mask"].sum())  # more action targets a window
+    unprompted = MixtureSampler([str(data)], summary_only=True, prompt_prob=0.0, **kw)
+    for p in unprompted.plan_batch(0):
+        built = unprompted.build(p)
+        whole = unprompted.tasks[p.task].sequences[p.episode]
+        t0 = built.timestep[0]
+        assert len(built) > p.length  # its observation tokens come on top of the kept ones
+        # it starts at the first token of a timestep and ends on a kept token (an action), not mid-observation
+        n0 = int(np.argmax(built.timestep != t0))  # the first timestep's tokens (a packed episode may repeat t0)
+        assert np.array_equal(built.tokens[:n0], whole.tokens[whole.timestep == t0])
+        assert built.is_action[-1]
+    # the plain sampler's batches are unchanged by the option's existence (bit for bit)
+    again = MixtureSampler([str(data)], summary_only=False, **kw).next_batch()
+    assert all(torch_equal(plain[k], again[k]) for k in ("tokens", "loss_mask", "obs_pos"))

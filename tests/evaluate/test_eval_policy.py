@@ -80,7 +80,7 @@ def _run(policy, steps, rng, reset_at=()):
         out.append(policy.select_action([rng.normal(size=4).astype(np.float32) for _ in range(policy.batch_size)]))
         for r in range(policy.batch_size):
             w = policy.window(r)
-            assert len(w) <= policy.max_context
+            assert policy._size(w) <= policy.max_context  # the tokens the transformer sees of it
             np.testing.assert_array_equal(
                 w.tokens[: len(policy.tasks["task"].prompt)], policy.tasks["task"].prompt.tokens
             )
@@ -364,3 +364,24 @@ def test_cached_logits_equal_full_recompute_with_the_cpu_presets_embedding():
     _run(policy, 25, np.random.default_rng(0), reset_at=(9, 17))
     assert policy.stats["prefills"] >= 3
     assert _reference(model, policy) < 1e-4
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_cached_logits_equal_full_recompute_with_summary_only(parallel):
+    # summary_only drops observation tokens before the trunk: the cache then holds fewer tokens than the policy's
+    # window counts (a prompt's keys, re-prefills after cuts), and every step's logits must still be a recompute's
+    from gato.model import GatoModel, get_preset
+
+    torch.manual_seed(0)
+    flags = dict(value_embedding=True, observation_lookup=False, timestep_summary=True, summary_only=True)
+    model = GatoModel(get_preset("debug", zero_action_inputs=parallel, **flags))
+    for table in (model.embed.value_dir, model.embed.step_dir, model.embed.step_grid):
+        table.weight.data.normal_()
+    model.eval()
+    spec = TimestepSpec(OBS, ACT)
+    policy = traced(GatoPolicy)(
+        model, spec, prompt=_demo(spec, 5), batch_size=3, max_context=72, parallel_actions=parallel
+    )
+    _run(policy, 25, np.random.default_rng(0), reset_at=(9, 17))
+    assert policy.stats["prefills"] >= 3
+    assert _reference(model, policy, parallel=parallel) < 1e-4

@@ -148,3 +148,24 @@ def test_history_steps_flag_reaches_the_sampler_and_bad_rules_are_refused(monkey
     for bad in ("babyai/*=x", "babyai/*=-1", ""):
         with pytest.raises(ValueError, match="--history-steps"):
             TrainConfig(out="o", preset="debug", data=("d",), history_steps=(bad,)).resolved()
+
+
+def test_summary_only_flag_reaches_the_model_and_the_sampler(monkeypatch, tmp_path):
+    import gato.data.sampler as sampler_mod
+    from gato.model import get_preset
+    from gato.train.distributed import DistInfo
+    from gato.train.loop import _model_config, build_sampler
+
+    argv = "train --preset tiny --data d --out o --summary-only".split()
+    cfg = from_args(build_parser().parse_args(argv)).resolved()
+    assert cfg.summary_only is True
+    mc = _model_config(get_preset("tiny"), cfg)
+    assert mc.summary_only and mc.timestep_summary
+    seen = {}
+    monkeypatch.setattr(sampler_mod, "MixtureSampler", lambda dirs, **kw: seen.update(kw))
+    build_sampler(cfg, DistInfo(), summary_only=mc.summary_only)
+    assert seen["summary_only"] is True
+    # the summary carries the dropped tokens, so one without the other is refused by name
+    off = from_args(build_parser().parse_args(argv + ["--no-timestep-summary"])).resolved()
+    with pytest.raises(ValueError, match="summary_only=True needs timestep_summary"):
+        _model_config(get_preset("tiny"), off)

@@ -47,6 +47,11 @@ deployed on its current observation alone (``--history-steps TASK=0``) then trai
 timestep of a window is one example of "observation in, action out", where causal windows train it almost
 only with a history it will not have. Without rules the batches are the unlimited reading's, bit for bit.
 
+``summary_only`` (for a model with ``config.summary_only``) measures windows, prompts and packing in the tokens
+that model keeps (all but discrete and continuous observation tokens, which it reads through each separator's
+summary): a window holds ``seq_len`` of them plus the observation tokens of its timesteps, so the batch's rows are
+as long as their longest stored window, and the model's trunk sees at most ``seq_len`` tokens a row.
+
 ``train`` goes to :func:`collate` (patch positions sampled from their intervals, else interval means,
 appendix C.3). Prompt tokens keep their loss masks (actions and text are targets in the prompt too).
 ``obs_text_targets=False`` removes textual observations (BabyAI's mission) from the targets, leaving actions
@@ -70,7 +75,7 @@ import numpy as np
 from gato.data.formats import TaskData, get_format, load_episode_task
 from gato.data.store import find_task_dirs, read_card
 from gato.tokenizers.constants import KIND_TEXT
-from gato.tokenizers.sequence import TokenSequence, collate
+from gato.tokenizers.sequence import TokenSequence, collate, trunk_mask
 from gato.utils.history import history_steps_of
 
 PROMPT_MAX_FRACTION = 0.5
@@ -149,6 +154,7 @@ class MixtureSampler:
         early_windows: float = 0.0,
         early_steps: int = 64,
         history_steps=None,
+        summary_only: bool = False,
     ):
         if seq_len < 2 or batch_size < 1:
             raise ValueError(f"seq_len={seq_len} must be >= 2 and batch_size={batch_size} >= 1")
@@ -202,7 +208,36 @@ class MixtureSampler:
         self.history_steps = list(history_steps or [])
         limits = [history_steps_of(self.history_steps, t.task_id) for t in self.tasks]  # raises on a bad rule
         self.task_history = [self.seq_len if n is None else n for n in limits]  # (tasks,) past timesteps a row sees
+        # summary_only: windows are measured in the tokens the model keeps (module docstring); per agent sequence,
+        # the offsets of those tokens and its timestep boundaries counted in them (None: every token is kept)
+        self.summary_only = bool(summary_only)
+        self._kept = [
+            [
+                np.flatnonzero(trunk_mask(q)) if summary_only and st is not None else None
+                for q, st in zip(t.sequences, t.starts)
+            ]
+            for t in self.tasks
+        ]
+        self._kstarts = [
+            [st if kid is None else np.searchsorted(kid, st) for kid, st in zip(ks, t.starts)]
+            for ks, t in zip(self._kept, self.tasks)
+        ]
         self._step = 0
+
+    def _length(self, k: int, e: int) -> int:
+        """Tokens of sequence ``e`` of task ``k`` in window units (kept tokens with ``summary_only``)."""
+        kid = self._kept[k][e]
+        return len(self.tasks[k].sequences[e]) if kid is None else len(kid)
+
+    def _slice(self, k: int, e: int, a: int, n: int) -> TokenSequence:
+        """Window units ``[a, a + n)`` of sequence ``e`` of task ``k``; with ``summary_only`` the stored tokens
+        from just after the kept token before ``a`` (a timestep's first observation token) to the last kept one."""
+        seq, kid = self.tasks[k].sequences[e], self._kept[k][e]
+        if kid is None:
+            return seq[a : a + n]
+        if n <= 0:
+            return seq[0:0]
+        return seq[(0 if a == 0 else int(kid[a - 1]) + 1) : int(kid[a + n - 1]) + 1]
 
     # ---- sampling -----------------------------------------------------------------------------------------
     def _plan(self, i: int) -> tuple[list[SequencePlan], np.random.Generator]:
@@ -221,11 +256,11 @@ class MixtureSampler:
                 j += j >= e
                 budget = int(rng.integers(1, max(1, int(PROMPT_MAX_FRACTION * L)) + 1))
                 kind = "end" if rng.random() < 0.5 else "uniform"
-                ps, pl = self._prompt(rng, task.sequences[j], task.starts[j], budget, kind)
+                ps, pl = self._prompt(rng, self._length(k, j), self._kstarts[k][j], budget, kind)
                 prompt = dict(prompt_kind=kind, prompt_episode=j, prompt_start=ps, prompt_length=pl)
             budget = L - prompt["prompt_length"]
-            n = len(task.sequences[e])
-            starts = task.starts[e]
+            n = self._length(k, e)
+            starts = self._kstarts[k][e]
             packing = self.pack and starts is not None  # text streams are never packed
             if starts is not None and self.early_windows > 0 and rng.random() < self.early_windows:
                 starts = starts[: self.early_steps]  # one of the episode's first timesteps (module docstring)
@@ -234,24 +269,22 @@ class MixtureSampler:
             else:
                 s = _pick_start(rng, starts, n, budget)
             length = min(budget, n - s)
-            packed = self._pack(task, e, budget - length) if packing else ()
+            packed = self._pack(k, e, budget - length) if packing else ()
             plans.append(SequencePlan(int(d), k, e, s, length, packed=packed, **prompt))
         return plans, rng
 
-    @staticmethod
-    def _pack(task: TaskData, e: int, room: int) -> tuple[tuple[int, int], ...]:
-        """Whole episodes after ``e`` (wrapping around) filling ``room`` tokens, the last one cut to fit."""
-        out, n_eps = [], len(task.sequences)
+    def _pack(self, k: int, e: int, room: int) -> tuple[tuple[int, int], ...]:
+        """Whole episodes of task ``k`` after ``e`` (wrapping around) filling ``room`` tokens, the last one cut."""
+        out, n_eps = [], len(self.tasks[k].sequences)
         j = e
         while room > 0 and len(out) < MAX_PACKED:
             j = (j + 1) % n_eps
-            take = min(room, len(task.sequences[j]))
+            take = min(room, self._length(k, j))
             out.append((j, take))
             room -= take
         return tuple(out)
 
-    def _prompt(self, rng, seq: TokenSequence, starts: np.ndarray | None, budget: int, kind: str) -> tuple[int, int]:
-        n = len(seq)
+    def _prompt(self, rng, n: int, starts: np.ndarray | None, budget: int, kind: str) -> tuple[int, int]:
         if n <= budget:
             return 0, n
         if kind == "end":
@@ -274,12 +307,11 @@ class MixtureSampler:
         return self._plan(i)[0]
 
     def build(self, plan: SequencePlan) -> TokenSequence:
-        task = self.tasks[plan.task]
-        seq = task.sequences[plan.episode][plan.start : plan.start + plan.length]
-        parts = [seq] + [task.sequences[j][:n] for j, n in plan.packed]
+        k = plan.task
+        seq = self._slice(k, plan.episode, plan.start, plan.length)
+        parts = [seq] + [self._slice(k, j, 0, n) for j, n in plan.packed]
         if plan.prompt_kind is not None:
-            p = task.sequences[plan.prompt_episode][plan.prompt_start : plan.prompt_start + plan.prompt_length]
-            parts.insert(0, p)
+            parts.insert(0, self._slice(k, plan.prompt_episode, plan.prompt_start, plan.prompt_length))
         if len(parts) > 1:
             seq = TokenSequence.concat(parts)
         if not self.obs_text_targets:  # textual observations stay inputs only; text documents keep their targets
@@ -293,7 +325,9 @@ class MixtureSampler:
         import torch
 
         plans, rng = self._plan(i)
-        out = collate([self.build(p) for p in plans], self.seq_len, train=self.train, rng=rng)
+        seqs = [self.build(p) for p in plans]
+        width = max([self.seq_len, *map(len, seqs)]) if self.summary_only else self.seq_len  # kept tokens <= seq_len
+        out = collate(seqs, width, train=self.train, rng=rng)
         out["domain"] = torch.tensor([p.domain for p in plans], dtype=torch.long)
         if self.history_steps:
             out["history"] = torch.tensor([self.task_history[p.task] for p in plans], dtype=torch.long)  # (B,)

@@ -37,9 +37,10 @@ def timestep_units(seq: TokenSequence) -> list[TokenSequence]:
     return [seq[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def make_prompt(seq: TokenSequence, max_tokens: int, *, where: str = "start") -> TokenSequence:
+def make_prompt(seq: TokenSequence, max_tokens: int, *, where: str = "start", size=len) -> TokenSequence:
     """The first (``where='start'``, the paper's deployment default, §2.4) or last (``'end'``, the
-    goal-conditioning prompts of §2.3) whole timesteps of a demonstration that fit in ``max_tokens``."""
+    goal-conditioning prompts of §2.3) whole timesteps of a demonstration that fit in ``max_tokens``, a
+    timestep's tokens counted by ``size`` (``trunk_tokens`` for a ``config.summary_only`` model)."""
     if where not in ("start", "end"):
         raise ValueError(f"prompt 'where' must be 'start' or 'end', got {where!r}")
     if max_tokens < 0:
@@ -49,10 +50,10 @@ def make_prompt(seq: TokenSequence, max_tokens: int, *, where: str = "start") ->
         units = units[::-1]
     kept, total = [], 0
     for u in units:
-        if total + len(u) > max_tokens:
+        if total + size(u) > max_tokens:
             break
         kept.append(u)
-        total += len(u)
+        total += size(u)
     if where == "end":
         kept = kept[::-1]
     out = TokenSequence.concat(kept) if kept else TokenSequence.empty()

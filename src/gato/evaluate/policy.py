@@ -59,7 +59,7 @@ from gato.evaluate.context import (
 from gato.inference.batch import left_padded_batch, token_batch
 from gato.inference.sampling import DECODES, sample_restricted
 from gato.tokenizers.constants import CONTINUOUS_OFFSET
-from gato.tokenizers.sequence import TokenSequence
+from gato.tokenizers.sequence import TokenSequence, trunk_tokens
 from gato.tokenizers.spec import TimestepSpec
 
 
@@ -161,10 +161,12 @@ class BatchedPolicy:
         # logits only over the ids some action can take (~10^3 of ~3.3*10^4): column i is id vocab_lo + i
         self.vocab_lo = min(int(t.lo.min()) for t in self.tasks.values()) if self.tasks else 0
         self.vocab_hi = max(int(t.hi.max()) for t in self.tasks.values()) if self.tasks else 1
+        # a window's size is what the transformer sees of it (config.summary_only drops observation tokens)
+        self._size = trunk_tokens if model.config.summary_only else len
         for k, t in self.tasks.items():
-            if len(t.prompt) >= max_context:
+            if self._size(t.prompt) >= max_context:
                 raise ValueError(
-                    f"task {k!r}: prompt of {len(t.prompt)} tokens leaves no room in max_context={max_context} "
+                    f"task {k!r}: prompt of {self._size(t.prompt)} tokens leaves no room in max_context={max_context} "
                     "(lower --prompt-tokens or raise --max-context)"
                 )
         self.batch_size, self.temperature, self.parallel = batch_size, float(temperature), bool(parallel_actions)
@@ -367,7 +369,7 @@ class BatchedPolicy:
                 row = self.rows[r]
                 o = obs[r][: len(obs[r]) - t.n_act] if self.parallel else obs[r]  # without the placeholders
                 row.hist.append((o, act))
-                row.hist_tokens += len(o) + len(act)
+                row.hist_tokens += self._size(o) + self._size(act)
                 row.pending = act[t.n_act - 1 :] if not self.parallel and t.n_act == a_max else TokenSequence.empty()
                 row.steps += 1
                 actions[r] = index_tree(decoded, i)
@@ -382,8 +384,8 @@ class BatchedPolicy:
         cut = []
         for r in rows:
             row = self.rows[r]
-            p = len(self.tasks[row.task].prompt)
-            need = len(obs[r]) + (0 if self.parallel else self.tasks[row.task].n_act - 1)
+            p = self._size(self.tasks[row.task].prompt)
+            need = self._size(obs[r]) + (0 if self.parallel else self.tasks[row.task].n_act - 1)
             size = p + row.hist_tokens + need
             h = self.tasks[row.task].history_steps
             keep = len(row.hist) if h is None else min(len(row.hist), h)
@@ -392,7 +394,7 @@ class BatchedPolicy:
                 continue
             target = max(p + need, int(p + self.overflow_keep * (self.max_context - p)))
             while row.hist and (len(row.hist) > keep or (over and size > target)):
-                n = sum(map(len, row.hist.popleft()))
+                n = sum(map(self._size, row.hist.popleft()))
                 size -= n
                 row.hist_tokens -= n
             if size > self.max_context:
@@ -414,7 +416,8 @@ class BatchedPolicy:
             if p:
                 self._forward(left_padded_batch([t.prompt]), cache=c, logits="none")
                 self.stats["prefill_forwards"] += 1
-            t.kv = (c.k[:, 0, :, :p].clone(), c.v[:, 0, :, :p].clone())
+            n = c.length  # the tokens the model kept of the prompt (all of them unless config.summary_only)
+            t.kv = (c.k[:, 0, :, :n].clone(), c.v[:, 0, :, :n].clone())
         return t.kv
 
     def _window_keys(self, refill, cut) -> dict[int, tuple[torch.Tensor, torch.Tensor]]:

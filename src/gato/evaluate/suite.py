@@ -32,6 +32,7 @@ from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
 from gato.inference.checkpoint import default_max_context, load_pretrained, resolve_checkpoint  # noqa: F401
+from gato.tokenizers.sequence import trunk_tokens
 from gato.utils.history import history_steps_of
 from gato.utils.precision import precision_line, resolve_precision
 from gato.utils.seeds import collection_overlap
@@ -53,8 +54,11 @@ def _card(data: str | None, task_id: str) -> tuple[Path | None, dict | None]:
     return (d, read_card(d)) if d is not None else (None, None)
 
 
-def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: int) -> tuple[EvalTask, dict]:
-    """The :class:`EvalTask` of one task and its report metadata (prompt, card returns)."""
+def prepare_task(
+    cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: int, *, size=len
+) -> tuple[EvalTask, dict]:
+    """The :class:`EvalTask` of one task and its report metadata (prompt, card returns); ``size`` counts a
+    prompt's tokens (``trunk_tokens`` for a ``config.summary_only`` model, whose windows count what it keeps)."""
     from gato.data.registry import get_task
     from gato.evaluate.context import make_prompt
     from gato.tokenizers.spec import TimestepSpec
@@ -75,7 +79,7 @@ def prepare_task(cfg: SuiteConfig, task_id: str, text_tokenizer, max_context: in
         if seqs:
             k = int(np.random.default_rng([cfg.seed, 7]).integers(len(seqs)))
             budget = cfg.prompt_tokens if cfg.prompt_tokens is not None else max_context // 2
-            prompt = make_prompt(seqs[k], budget, where=cfg.prompt_from)
+            prompt = make_prompt(seqs[k], budget, where=cfg.prompt_from, size=size)
             meta["prompt"] = {"kept_episode": k, "tokens": len(prompt), "where": cfg.prompt_from, "budget": budget}
             digest = hashlib.sha256(prompt.tokens.tobytes())
             digest.update(prompt.patches.tobytes())
@@ -190,7 +194,8 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         config |= {"seed_rule": SEED_RULE, "precision_reason": why}
         return write_report(cfg.out, {}, config=config, seed=cfg.seed, vl=vl)
     task_ids = resolve_patterns(control_patterns)
-    prepared = {tid: prepare_task(cfg, tid, text_tokenizer, max_context) for tid in task_ids}
+    size = trunk_tokens if model.config.summary_only else len
+    prepared = {tid: prepare_task(cfg, tid, text_tokenizer, max_context, size=size) for tid in task_ids}
     no_data = [tid for tid, (_, m) in prepared.items() if cfg.data is not None and m["card"] is None]
     if no_data:
         shown = ", ".join(no_data[:5]) + (", ..." if len(no_data) > 5 else "")

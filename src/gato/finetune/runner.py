@@ -194,7 +194,13 @@ def run_finetune(cfg: FinetuneConfig, log=print) -> dict:
     batch = cfg.batch_size or default_batch_size(config.name, cfg.device)
     seq_len = cfg.seq_len or trained_len
     sampler = MixtureSampler(
-        [str(subset_dir)], seq_len=seq_len, batch_size=batch, seed=cfg.seed, text_tokenizer=tokenizer, train=True
+        [str(subset_dir)],
+        seq_len=seq_len,
+        batch_size=batch,
+        seed=cfg.seed,
+        text_tokenizer=tokenizer,
+        train=True,
+        summary_only=config.summary_only,
     )
     if tokenizer is None and sampler.text_tokenizer is not None:
         raise ValueError(f"{cfg.task} has text observations but {ckpt} has no {MODEL_FILE}: pass --tokenizer")

@@ -130,6 +130,15 @@ class GatoConfig:
     MLP's first layer does, instead of having to gather it by attention. Ids and the loss stay the paper's. A
     chunk of a KV-cached forward must not split a timestep's observation from its separator (the policies
     append both in one forward). False: the paper's embedding, and the configs saved before the field existed."""
+    summary_only: bool = False
+    """With ``timestep_summary``: a timestep's discrete and continuous observation tokens are embedded, summed
+    into its separator, and then leave the sequence, so the transformer sees ``[mission text, patches, '|',
+    action]`` per timestep. Their ids, their tokenization (appendix B) and the loss stay the paper's; what
+    changes is that an observation of 39 values (Meta-World) or 147 grid cells (BabyAI) costs the trunk one token
+    instead of 39 or 147, so a window of the same length holds 9-15 times the timesteps and the action targets
+    (``docs/design.md``, measured). Training windows are measured in the tokens the trunk sees (the sampler's
+    ``summary_only``). False: every token enters the transformer (the paper), and the configs saved before the
+    field existed. Needs ``timestep_summary``."""
     continuous_label_sigma: float = 0.0
     """Loss on continuous *action* targets: 0 is the paper's one-hot cross-entropy (§2.3, eq. 2); > 0 replaces
     the one-hot target by a Gaussian over the 1024 continuous bins with this standard deviation in bins
@@ -181,6 +190,11 @@ class GatoConfig:
             raise ValueError(
                 "GatoConfig.observation_lookup=False needs value_embedding=True (nothing else carries "
                 "a continuous observation's value)"
+            )
+        if self.summary_only and not self.timestep_summary:
+            raise ValueError(
+                "GatoConfig.summary_only=True needs timestep_summary=True (the summary is what carries the "
+                "dropped observation tokens)"
             )
         n = self.text_vocab_size
         if not isinstance(n, int) or not (n == 0 or DISCRETE_VOCAB <= n <= TEXT_VOCAB):

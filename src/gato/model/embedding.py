@@ -18,6 +18,7 @@ from gato.model.configuration_gato import GatoConfig
 from gato.tokenizers.constants import (
     CONTINUOUS_BINS,
     CONTINUOUS_OFFSET,
+    KIND_CONTINUOUS,
     KIND_DISCRETE,
     KIND_NAMES,
     PATCH_CHANNELS,
@@ -94,7 +95,9 @@ class GatoEmbedding(nn.Module):
             self.step_dir = nn.Embedding(n_pos, d)
             self.step_grid = nn.Embedding(n_pos * SUMMARY_VALUES, d)
 
-    def forward(self, batch: dict) -> torch.Tensor:
+    def forward(self, batch: dict, summary: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, T, D) embeddings of ``batch``; ``summary`` (N_sep, D), from :meth:`summary_only`, is added at the
+        batch's separators (in row-major order) in place of the one this computes."""
         missing = [k for k in _EMBED_KEYS if k not in batch]
         if missing:
             raise ValueError(f"batch is missing keys {missing}; it has {sorted(batch)}")
@@ -122,7 +125,10 @@ class GatoEmbedding(nn.Module):
             phi = value_features(c, self.n_value).to(x.dtype)  # (B, T, F)
             w = self.value_dir(batch["obs_pos"]).unflatten(-1, (self.n_value, -1))  # (B, T, F, D)
             x = x + (phi.unsqueeze(-1) * w).sum(-2)
-        if self.step_dir is not None:
+        if summary is not None:
+            sep_b, sep_t = (batch["tokens"] == SEPARATOR_ID).nonzero(as_tuple=True)
+            x = x.index_put((sep_b, sep_t), summary.to(x.dtype), accumulate=True)
+        elif self.step_dir is not None:
             missing = [k for k in ("is_action", "kind") if k not in batch]
             if missing:
                 raise ValueError(f"timestep_summary needs batch{missing}")
@@ -143,6 +149,70 @@ class GatoEmbedding(nn.Module):
                 zeroed = zeroed & ~is_continuous(batch["tokens"])
             x = x.masked_fill(zeroed.unsqueeze(-1), 0.0)  # appendix G
         return self.drop(x)  # (B, T, D)
+
+    def summary_only(self, batch: dict, right: bool) -> tuple[torch.Tensor, dict, torch.Tensor]:
+        """``config.summary_only``: embeddings (B, T', D) of the batch without its discrete and continuous
+        observation tokens (and its ``valid=False`` slots), whose values reach the model only through their
+        timestep's separator summary; the batch's per-token entries compacted alike (:func:`drop_observations`);
+        and each slot's column in ``batch`` (B, T'). Equal to :meth:`forward`'s embeddings at the kept columns,
+        but the observation tokens cost only their summary terms."""
+        missing = [k for k in ("is_action", "kind") if k not in batch]
+        if missing or self.step_dir is None:
+            raise ValueError(f"summary_only needs timestep_summary and batch{missing or ''}")
+        tok, kind, pos = batch["tokens"], batch["kind"], batch["obs_pos"]
+        obs = ((kind == KIND_DISCRETE) | (kind == KIND_CONTINUOUS)) & ~batch["is_action"]  # (B, T)
+        if "valid" in batch:
+            obs = obs & batch["valid"]
+        is_sep = (tok == SEPARATOR_ID) & batch["valid"] if "valid" in batch else tok == SEPARATOR_ID
+        seg = is_sep.long().cumsum(1) - is_sep.long()  # (B, T) separators before each token: its timestep
+        sep_b, sep_t = is_sep.nonzero(as_tuple=True)  # row-major, as the compacted batch holds them
+        slot = torch.full((tok.shape[0], tok.shape[1] + 1), -1, dtype=torch.long, device=tok.device)
+        slot[sep_b, seg[sep_b, sep_t]] = torch.arange(sep_b.numel(), device=tok.device)  # (b, timestep) -> separator
+        d = self.step_dir.weight.shape[1]
+        summary = self.step_dir.weight.new_zeros(sep_b.numel() + 1, d)  # last row: observations after the last '|'
+        for k in (KIND_CONTINUOUS, KIND_DISCRETE):
+            ob, ot = (obs & (kind == k)).nonzero(as_tuple=True)
+            at = slot[ob, seg[ob, ot]]  # (N,) the separator each observation token is summed into, -1 for none
+            at = torch.where(at < 0, sep_b.numel(), at)  # none: the discarded last row
+            p, t = pos[ob, ot], tok[ob, ot]
+            if k == KIND_CONTINUOUS:
+                v = continuous_value(t).unsqueeze(-1) * self.step_dir(p)  # (N, D)
+            else:
+                v = self.step_grid(p * SUMMARY_VALUES + t % SUMMARY_VALUES)  # (N, D)
+            summary = summary.index_add(0, at, v)
+        keep = ~obs & batch["valid"] if "valid" in batch else ~obs
+        compact, source, filled = drop_observations(batch, keep, right)
+        x = self.forward(compact, summary=summary[:-1])  # (B, T', D)
+        return x * filled.unsqueeze(-1).to(x.dtype), compact, source
+
+
+def drop_observations(batch: dict, keep: torch.Tensor, right: bool) -> tuple[dict, torch.Tensor, torch.Tensor]:
+    """The batch with only the columns ``keep`` (B, T) marks, each row's kept tokens in order, every per-token
+    entry (a tensor whose first two dimensions are (B, T)) gathered alike; the columns of each slot (B, T'); and
+    whether a slot holds a token (B, T'). Rows are re-padded to the longest one: at the end for training batches,
+    or with ``right`` (KV-cached chunks, left-padded so the newest token is last) at the start; padding is marked
+    ``valid=False`` and is never a target."""
+    b, t = keep.shape
+    n = keep.sum(1)  # (B,)
+    t2 = max(int(n.max()), 1)
+    order = torch.sort(keep.to(torch.uint8) if right else (~keep).to(torch.uint8), dim=1, stable=True).indices
+    source = order[:, t - t2 :] if right else order[:, :t2]  # (B, T') column of each slot, in order
+    at = torch.arange(t2, device=keep.device)[None, :]
+    filled = at >= (t2 - n)[:, None] if right else at < n[:, None]  # (B, T')
+    out = dict(batch)
+    for k, v in batch.items():
+        if isinstance(v, torch.Tensor) and v.dim() >= 2 and v.shape[:2] == (b, t):
+            idx = source.view(b, t2, *([1] * (v.dim() - 2))).expand(b, t2, *v.shape[2:])
+            out[k] = v.gather(1, idx)
+    if "loss_mask" in out:
+        out["loss_mask"] = out["loss_mask"] & filled
+    if "valid" in out or right:
+        out["valid"] = filled
+    # a padding slot's token must not be mistaken for a separator, nor an image patch
+    out["tokens"] = out["tokens"].masked_fill(~filled, 0)
+    if "is_image" in out:
+        out["is_image"] = out["is_image"] & filled
+    return out, source, filled
 
 
 def is_continuous(tokens: torch.Tensor) -> torch.Tensor:

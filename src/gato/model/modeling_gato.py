@@ -21,6 +21,7 @@ from gato.model.embedding import (  # noqa: F401 (re-exported: the model's publi
     GatoEmbedding,
     PatchEmbedding,
     continuous_value,
+    drop_observations,
     is_continuous,
     timestep_sums,
     value_features,
@@ -132,6 +133,7 @@ class GatoOutput:
     loss_weight: float = 0.0  # its denominator: num_targets, or the number of sequences with a target
     token_loss: torch.Tensor | None = None
     target_index: torch.Tensor | None = None
+    trunk_tokens: int = 0  # tokens a row the transformer saw (the batch's width but with config.summary_only)
     _logits: torch.Tensor | None = None
     _expand: object = None  # the loss's compact logits are widened to id columns only when someone reads them
 
@@ -201,7 +203,10 @@ class GatoModel(nn.Module):
         """
         if logits not in ("targets", "all", "last", "none"):
             raise ValueError(f"logits must be 'targets', 'all', 'last' or 'none', got {logits!r}")
-        x = self.embed(batch)  # (B, T, D)
+        if self.config.summary_only:  # observation values reach the trunk only through the separators' summaries
+            x, batch, source = self.embed.summary_only(batch, right=cache is not None)  # (B, T', D), T' <= T
+        else:
+            x = self.embed(batch)  # (B, T, D)
         b, t, _ = x.shape
         mask = None
         if cache is None and "history" in batch:  # training rows of a limited context (sampler history_steps)
@@ -222,7 +227,7 @@ class GatoModel(nn.Module):
             cache.commit(t)
         h = self.ln_f(x)  # (B, T, D)
         w = self.output_weight()  # (V, D), tied to the input lookup
-        out = GatoOutput()
+        out = GatoOutput(trunk_tokens=t)
         a, b = vocab_range if vocab_range is not None else (0, w.shape[0])
         if vocab_range is not None:
             if not 0 <= a < b <= w.shape[0]:
@@ -238,6 +243,9 @@ class GatoModel(nn.Module):
             out.logits = self.project(h[:, -1], w, a, b)  # (B, V)
         if logits in ("targets", "all") and "loss_mask" in batch and vocab_range is None:
             self._loss(h, w, batch, out, full=logits == "all")
+            if self.config.summary_only:  # targets are named by their column in the batch as given
+                b_i, t_i = out.target_index.unbind(1)
+                out.target_index = torch.stack([b_i, source[b_i, t_i]], 1)
         elif logits == "targets":
             raise ValueError("logits='targets' needs batch['loss_mask']")
         return out

@@ -11,7 +11,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from gato.tokenizers.constants import KIND_IMAGE, PATCH_CHANNELS, PATCH_SIZE, SHARED_POSITION
+from gato.tokenizers.constants import (
+    KIND_CONTINUOUS,
+    KIND_DISCRETE,
+    KIND_IMAGE,
+    PATCH_CHANNELS,
+    PATCH_SIZE,
+    SHARED_POSITION,
+)
 from gato.tokenizers.images import normalize_patches, select_positions
 
 _PER_TOKEN = ("tokens", "kind", "is_action", "loss_mask", "obs_pos", "timestep", "patch_rows", "patch_cols")
@@ -93,6 +100,17 @@ class TokenSequence:
         return TokenSequence(
             **{f.name: getattr(self, f.name) for f in fields(self) if f.name != "timestep"}, timestep=ts
         )
+
+
+def trunk_mask(seq: TokenSequence) -> np.ndarray:
+    """(N,) bool: the tokens of ``seq`` that a ``config.summary_only`` model's transformer sees, all but the
+    discrete and continuous observation tokens (it reads those through their timestep's separator)."""
+    return ~(((seq.kind == KIND_DISCRETE) | (seq.kind == KIND_CONTINUOUS)) & ~seq.is_action)
+
+
+def trunk_tokens(seq: TokenSequence) -> int:
+    """How many tokens of ``seq`` a ``config.summary_only`` model's transformer sees (:func:`trunk_mask`)."""
+    return int(trunk_mask(seq).sum())
 
 
 def collate(seqs: list[TokenSequence], seq_len: int, *, train: bool, rng: np.random.Generator | None = None) -> dict:

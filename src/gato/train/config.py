@@ -159,6 +159,13 @@ class TrainConfig:
         "(config.timestep_summary) (default: preset, or the checkpoint's)",
         negatable=True,
     )
+    summary_only: bool | None = option(
+        None,
+        "discrete and continuous observation tokens are read through their separator's summary only and leave "
+        "the sequence, so windows hold seq-len tokens of the rest (config.summary_only; needs "
+        "--timestep-summary) (default: preset, or the checkpoint's)",
+        negatable=True,
+    )
     loss_per_sequence: bool | None = option(
         None,
         "each sequence's targets share one unit of loss weight, so domain weights are loss weights; off: every "

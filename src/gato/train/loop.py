@@ -33,8 +33,9 @@ from gato.utils.precision import precision_line, resolve_precision
 TIME_WARMUP_FRACTION = 0.05  # the time schedule's warm-up ends after warmup_steps or 5% of the budget
 
 
-def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
-    """The project's ``MixtureSampler`` over ``cfg.data`` for this rank (imported lazily)."""
+def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None, summary_only: bool = False):
+    """The project's ``MixtureSampler`` over ``cfg.data`` for this rank (imported lazily); ``summary_only``: the
+    model's ``config.summary_only`` (windows counted in the tokens it keeps)."""
     from gato.data.sampler import MixtureSampler
 
     if not cfg.data:
@@ -54,6 +55,7 @@ def build_sampler(cfg: TrainConfig, info: DistInfo, text_tokenizer=None):
         early_steps=cfg.early_steps,
         history_steps=list(cfg.history_steps),
         domain_weights=cfg.domain_weight_map() or None,
+        summary_only=summary_only,
     )
 
 
@@ -84,6 +86,7 @@ def _model_config(base: GatoConfig, cfg: TrainConfig) -> GatoConfig:
         ("kind_embedding", "kind_embedding"),
         ("observation_lookup", "observation_lookup"),
         ("timestep_summary", "timestep_summary"),
+        ("summary_only", "summary_only"),
         ("value_octaves", "value_octaves"),
         ("label_sigma", "continuous_label_sigma"),
         ("output_sigma", "continuous_output_sigma"),
@@ -152,7 +155,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
     per_rank = cfg.batch_size // info.world_size
 
     if sampler is None:  # before the model: the text tokenizer (the sampler's, when it trains one) sizes the output
-        sampler = build_sampler(cfg, info, _load_tokenizer(cfg, resume_dir))
+        sampler = build_sampler(cfg, info, _load_tokenizer(cfg, resume_dir), summary_only=mc.summary_only)
     tokenizer = getattr(sampler, "text_tokenizer", None)
     if resume_dir is None:
         mc = mc.replace(text_vocab_size=_text_vocab_size(cfg, base, tokenizer))
@@ -283,6 +286,7 @@ def _train(cfg: TrainConfig, sampler, info: DistInfo) -> list[dict]:
                 raise FloatingPointError(f"non-finite loss {loss_global} at step {step + 1}; last checkpoint kept")
             stats.update(out, batch)
             history.append({"step": step + 1, "loss": loss_global})
+            t = out.trunk_tokens or t  # the tokens the transformer saw a row (fewer with config.summary_only)
             tokens_since += b * t * info.world_size
             flops_since += unwrap(wrapped).flops_per_step(b * t * info.world_size, t, int(n_global))
             if budget_s is None:
