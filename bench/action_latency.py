@@ -7,10 +7,12 @@ action sampling (paper §2.4 and appendix G), measured in one run on the same we
     .venv/bin/python bench/action_latency.py --precision fp32 --profile parallel  # where the time goes
 
 Task shape: Meta-World (39-d continuous observation, 4-d continuous action), so a timestep is
-39 + 1 + 4 = 44 tokens. The spec is built from Box spaces (no metaworld import). The model is the ``tiny``
-preset with random weights and ``zero_action_inputs=True`` (needed by parallel sampling; the other two
-modes run the same model). The policy holds a 484-token prompt (11 demonstration timesteps, max_context / 2
-cut at timesteps) and ``overflow_keep=0.5``.
+39 + 1 + 4 = 44 tokens, of which a ``config.summary_only`` model's transformer sees 1 + 4 = 5 (the window and
+the prompt count those: ``--summary-only`` / ``--no-summary-only`` override the preset). The spec is built from
+Box spaces (no metaworld import). The model is the preset with random weights and ``zero_action_inputs=True``
+(needed by parallel sampling; the other two modes run the same model). The policy holds a prompt of
+max_context / 2 tokens cut at timesteps (11 demonstration timesteps, or 102 with ``summary_only``) and
+``overflow_keep=0.5``.
 
 Reported per mode over ``--steps`` consecutive actions after a warm-up that fills the window:
 ``full_context``: actions taken with >= 1024 - 3 x 44 tokens in the window and no re-prefill (the steady
@@ -33,7 +35,7 @@ from _machine import bench_precision, machine_info
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-STEP_TOKENS = 44
+DEMO_STEPS = 250  # timesteps of the prompt's demonstration (more than half a window holds either way)
 
 
 def stats(xs: list[float]) -> dict:
@@ -57,6 +59,12 @@ def main() -> None:
         "--full-steps", type=int, default=None, help="timed actions for full recompute (default: --steps / 2)"
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: PyTorch's default)")
+    p.add_argument(
+        "--summary-only",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="observation tokens read through the timestep summary only (config.summary_only; default: the preset's)",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument(
         "--precision",
@@ -90,21 +98,25 @@ def main() -> None:
     from gato.evaluate.policy import GatoPolicy
     from gato.evaluate.reference import RecomputePolicy
     from gato.model import GatoModel, get_preset
+    from gato.tokenizers.sequence import trunk_tokens
     from gato.tokenizers.spec import TimestepSpec
 
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    model = GatoModel(get_preset(args.preset, zero_action_inputs=True)).to(args.device).eval()
+    overrides = {} if args.summary_only is None else {"summary_only": args.summary_only}
+    model = GatoModel(get_preset(args.preset, zero_action_inputs=True, **overrides)).to(args.device).eval()
+    size = trunk_tokens if model.config.summary_only else len  # what the window and the prompt count
     obs_space = gym.spaces.Box(-np.inf, np.inf, (39,), np.float32)
     spec = TimestepSpec(obs_space, gym.spaces.Box(-1.0, 1.0, (4,), np.float32))
     rng = np.random.default_rng(args.seed)
     demo = spec.tokenize_episode(
-        rng.normal(size=(40, 39)).astype(np.float32), rng.uniform(-1, 1, (40, 4)).astype(np.float32)
+        rng.normal(size=(DEMO_STEPS, 39)).astype(np.float32), rng.uniform(-1, 1, (DEMO_STEPS, 4)).astype(np.float32)
     )
-    prompt = make_prompt(demo, args.max_context // 2)
+    step_tokens = size(demo) // DEMO_STEPS
+    prompt = make_prompt(demo, args.max_context // 2, size=size)
     sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
-    full_from = args.max_context - 3 * STEP_TOKENS
+    full_from = args.max_context - 3 * step_tokens
     modes = {
         "full_recompute": (RecomputePolicy, {}),
         "kv_cache": (GatoPolicy, {}),
@@ -115,12 +127,12 @@ def main() -> None:
         policy = cls(model, spec, prompt=prompt, max_context=args.max_context, precision=args.precision, **kw)
         obs_rng = np.random.default_rng(args.seed + 1)
         n_steps = args.steps if name != "full_recompute" else (args.full_steps or max(args.steps // 2, 1))
-        warmup = (args.max_context - len(prompt)) // STEP_TOKENS  # fill the window before timing
+        warmup = (args.max_context - size(prompt)) // step_tokens  # fill the window before timing
         full, every, prefill = [], [], []
         prof = cProfile.Profile() if name == args.profile else None
         for i in range(warmup + n_steps):
             obs = obs_rng.normal(size=39).astype(np.float32)
-            before, cuts = len(policy.window(0)), policy.stats["cuts"]
+            before, cuts = size(policy.window(0)), policy.stats["cuts"]
             sync()
             if prof is not None and i == warmup:
                 prof.enable()
@@ -133,7 +145,7 @@ def main() -> None:
             every.append(dt)
             if policy.stats["cuts"] > cuts:  # the window was cut (and re-prefilled) at this step
                 prefill.append(dt)
-            elif before + STEP_TOKENS >= full_from:
+            elif before + step_tokens >= full_from:
                 full.append(dt)
         if prof is not None:
             prof.disable()
@@ -164,8 +176,9 @@ def main() -> None:
         "preset": args.preset,
         "params": model.num_parameters(),
         "max_context": args.max_context,
-        "prompt_tokens": len(prompt),
-        "step_tokens": STEP_TOKENS,
+        "summary_only": model.config.summary_only,
+        "prompt_tokens": size(prompt),
+        "step_tokens": step_tokens,
         "device": args.device,
         "precision": args.precision,
         "precision_reason": precision_why,

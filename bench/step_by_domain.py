@@ -7,8 +7,10 @@ Every batch is drawn by the project's ``MixtureSampler`` (packed windows, the de
 the mixture); both models start from the same weights. The step time follows the number of loss targets (each
 pays for the output layer and the softmax over the vocabulary), which is what leaving out the ids no tokenizer
 piece has saves. ``--compile`` adds the tokenizer-ids model with its blocks compiled
-(:func:`gato.train.compiling.compile_blocks`, what ``gato train`` runs on ``tiny`` and ``small``). The models'
-steps alternate. The last stdout line is one JSON object with the figures and the machine.
+(:func:`gato.train.compiling.compile_blocks`, what ``gato train`` runs on ``tiny`` and ``small``);
+``--summary-only`` adds it with ``config.summary_only`` (eager, its windows measured in the tokens its
+transformer sees), reported with its own targets a batch and its targets per second against the tokenizer-ids
+model's. The models' steps alternate. The last stdout line is one JSON object with the figures and the machine.
 """
 
 from __future__ import annotations
@@ -29,10 +31,12 @@ from gato.train.optim import build_optimizer
 
 def time_steps(models: dict, make_sampler, steps: int, precision: str) -> dict[str, tuple[float, float]]:
     """Per model: median seconds of ``steps`` training steps (after 2 warm-up steps) and the mean targets per
-    batch. Each model draws the same batches from its own sampler; the models' steps alternate, so a shared
+    batch. Each model draws the same batches from its own sampler (``make_sampler(summary_only)``: windows
+    measured in the tokens the model's trunk sees); the models' steps alternate, so a shared
     machine's load hits them alike."""
     runs = {
-        k: (m, build_optimizer(m, finetune=False, lr=1e-4, weight_decay=0.1), make_sampler()) for k, m in models.items()
+        k: (m, build_optimizer(m, finetune=False, lr=1e-4, weight_decay=0.1), make_sampler(m.config.summary_only))
+        for k, m in models.items()
     }
     times: dict[str, list[float]] = {k: [] for k in models}
     targets: dict[str, list[int]] = {k: [] for k in models}
@@ -64,6 +68,12 @@ def main() -> None:
         action="store_true",
         help="also time the tokenizer-ids model with its blocks compiled (what gato train runs on tiny now)",
     )
+    p.add_argument(
+        "--summary-only",
+        action="store_true",
+        help="also time the tokenizer-ids model with config.summary_only (observation tokens read through the "
+        "timestep summary only; its windows hold seq-len tokens of the rest, so more targets a batch)",
+    )
     args = p.parse_args()
     precision, why = bench_precision(args.precision, "cpu")
     torch.set_num_threads(args.threads)
@@ -73,7 +83,7 @@ def main() -> None:
     mixes = {d: {x: float(x == d) for x in domains} for d in domains}
     mixes["mixture"] = {x: (0.5 if x in ("text", "vision") else 1.0) for x in domains}  # the demo's weights
     torch.manual_seed(0)
-    full = GatoModel(get_preset("tiny", zero_action_inputs=True)).train()
+    full = GatoModel(get_preset("tiny", zero_action_inputs=True, summary_only=False)).train()
     live = GatoModel(full.config.replace(text_vocab_size=max(1024, tok.vocab_size))).train()
     live.load_state_dict(full.state_dict())
     models = {"all_text_ids": full, "tokenizer_text_ids": live}
@@ -88,22 +98,41 @@ def main() -> None:
         compile_s = compile_blocks(models["compiled"], args.batch_size, args.seq_len, autocast)
         if compile_s is None:
             raise SystemExit("step_by_domain: --compile: compilation failed on this machine (see the warning)")
+    if args.summary_only:
+        models["summary_only"] = GatoModel(live.config.replace(summary_only=True)).train()
+        models["summary_only"].load_state_dict(live.state_dict())
     rows = {}
     for name, weights in mixes.items():
         row = {}
         timed = time_steps(
-            models, lambda w=weights: MixtureSampler([args.data], domain_weights=w, **kw), args.steps, precision
+            models,
+            lambda so, w=weights: MixtureSampler([args.data], domain_weights=w, summary_only=so, **kw),
+            args.steps,
+            precision,
         )
         for label, (s, n) in timed.items():
-            row[f"{label}_step_s"], row["targets"] = round(s, 3), round(n, 1)
+            row[f"{label}_step_s"] = round(s, 3)
+            row["summary_only_targets" if label == "summary_only" else "targets"] = round(n, 1)
         row["speedup"] = round(row["all_text_ids_step_s"] / row["tokenizer_text_ids_step_s"], 2)
         if args.compile:
             row["compile_speedup"] = round(row["tokenizer_text_ids_step_s"] / row["compiled_step_s"], 2)
+        if args.summary_only:  # targets per second against the same model's plain windows
+            so, plain = (
+                row["summary_only_targets"] / row["summary_only_step_s"],
+                row["targets"] / row["tokenizer_text_ids_step_s"],
+            )
+            row["summary_only_targets_per_s_ratio"] = round(so / plain, 2)
         rows[name] = row
         print(
             f"{name:10s} {row['targets']:7.1f} targets/batch: all 32,000 text ids {row['all_text_ids_step_s']:.3f} s, "
             f"the tokenizer's {tok.vocab_size:,} {row['tokenizer_text_ids_step_s']:.3f} s ({row['speedup']:.2f}x)"
-            + (f", compiled {row['compiled_step_s']:.3f} s ({row['compile_speedup']:.2f}x)" if args.compile else ""),
+            + (f", compiled {row['compiled_step_s']:.3f} s ({row['compile_speedup']:.2f}x)" if args.compile else "")
+            + (
+                f", summary-only {row['summary_only_step_s']:.3f} s with {row['summary_only_targets']:.1f} targets "
+                f"({row['summary_only_targets_per_s_ratio']:.2f}x the targets/s)"
+                if args.summary_only
+                else ""
+            ),
             flush=True,
         )
     print(

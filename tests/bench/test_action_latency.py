@@ -28,6 +28,18 @@ def test_action_latency_reports_every_mode_and_profiles_one():
     assert bad.returncode == 2 and "--profile" in bad.stderr
 
 
+def test_action_latency_counts_a_summary_only_window_in_the_tokens_the_trunk_sees():
+    argv = [sys.executable, str(BENCH), "--preset", "tiny", "--max-context", "128", "--steps", "3", "--summary-only"]
+    proc = subprocess.run(
+        [*argv, "--precision", "fp32", "--full-steps", "1"], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["summary_only"] is True and out["step_tokens"] == 5  # '|' and 4 action tokens of 44
+    assert 64 - 5 < out["prompt_tokens"] <= 64  # half the window, counted the same way
+    assert all(r["all"]["n"] == 3 for name, r in out["results"].items() if name != "full_recompute")
+
+
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="a GPU is present")
 def test_action_latency_says_it_cannot_run_without_cuda():
     proc = subprocess.run([sys.executable, str(BENCH), "--device", "cuda"], capture_output=True, text=True)

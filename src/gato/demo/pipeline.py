@@ -41,12 +41,18 @@ and 1,868 steps of 4 x 512 tokens (two seeds) against 945 of 8 x 512, at about t
 IQM 23.1 and 15.8 against 5.7 (docs/results.md, *On an AMD EPYC (fp32), and the demo's batch size*)."""
 
 
-DEMO_CONTEXT = ("--prompt-tokens", "0", "--history-steps", "babyai/*=0", "control/*=0", "metaworld/*=0")
-"""What the demo's policy sees (gato eval flags): no prompt, and in BabyAI, control and Meta-World only the current
-observation, not the episode's earlier timesteps; Sokoban keeps its history (without it Sokoban 6x6 fell from 7.9
-to -30.9). On two demo checkpoints (AMD EPYC with AVX512-BF16, 10,944 and 10,427 steps) the paper's context (a
-256-token prompt, then as much of the episode as fits) scored IQM 32.4 and 36.7, these flags 50.0 and 40.7, with
-drawer-close -49.6 against 90.1 and 8.1 (docs/results.md, *What the policy sees*)."""
+DEMO_HISTORY = ("--history-steps", "control/*=0", "metaworld/*=0")
+"""Where the demo's policy sees only the current observation (gato train and gato eval flags, the same in both):
+Gymnasium control and Meta-World; BabyAI and Sokoban keep the episode's history. With ``tiny``'s ``summary_only`` a
+512-token window holds ~100 Meta-World timesteps, and a model trained on them with their history could not act
+without it (IQM 17.9, LunarLander -146.2), while training and deploying control and Meta-World on the current
+observation alone, BabyAI and Sokoban with it, scored IQM 55.2 (BabyAI 71.9, control 78.4, Meta-World 44.9) against
+47.5 and 39.8 with every task's history in both (two seeds) on the same data and steps (docs/results.md,
+*Observation tokens read through the summary only*)."""
+DEMO_CONTEXT = ("--prompt-tokens", "0", *DEMO_HISTORY)
+"""What the demo's policy sees (gato eval flags): no prompt, and :data:`DEMO_HISTORY`. The paper's context (a
+256-token prompt, then as much of the episode as fits) scored below it on earlier demo checkpoints
+(docs/results.md, *What the policy sees*)."""
 
 
 @dataclass
@@ -235,6 +241,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         "--zero-action-inputs",
         "--early-windows",
         "0.5",
+        *DEMO_HISTORY,
     ]
 
     train_s = max(30.0, TRAIN_SHARE * (budget_s - (time.perf_counter() - t_start)))

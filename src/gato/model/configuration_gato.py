@@ -253,6 +253,7 @@ _CPU = dict(
     timestep_summary=True,
     continuous_output_sigma=0.1,
     loss_per_sequence=True,
+    summary_only=True,
 )
 PRESETS: dict[str, GatoConfig] = {
     "debug": GatoConfig(name="debug", n_layer=2, n_head=2, d_model=32, d_ff=64, head_dim=16, patch_channels=32),
@@ -260,7 +261,9 @@ PRESETS: dict[str, GatoConfig] = {
     # and embed continuous observations by it alone (LunarLander -34.8 -> -1.1, DM Control cartpole-balance
     # 14.2 -> 41.2) and give each separator a summary of its timestep's observation (LunarLander 4.6 -> 52.0,
     # BabyAI GoToRedBall 51.2 -> 76.4) and read a continuous action's bins as a Gaussian around a learned
-    # centre (Meta-World reach 12.7 -> 46.4; docs/design.md); debug stays the paper's reading for its golden losses
+    # centre (Meta-World reach 12.7 -> 46.4) and let observation tokens leave the sequence once summarized (the
+    # demo's mixture, the same steps: IQM 55.2 against 44.4 and 42.7, BabyAI GoToLocal 42.8 against 10.1 and
+    # 21.2; docs/design.md); debug stays the paper's reading for its golden losses
     "tiny": GatoConfig(name="tiny", n_layer=4, n_head=4, d_model=128, d_ff=512, head_dim=32, patch_channels=32, **_CPU),
     "small": GatoConfig(
         name="small", n_layer=6, n_head=5, d_model=320, d_ff=1280, head_dim=64, patch_channels=64, **_CPU
