@@ -163,6 +163,9 @@ class GatoEmbedding(nn.Module):
         obs = ((kind == KIND_DISCRETE) | (kind == KIND_CONTINUOUS)) & ~batch["is_action"]  # (B, T)
         if "valid" in batch:
             obs = obs & batch["valid"]
+        if not bool(obs.any()):  # nothing to drop (a policy's one-token action forwards, text): the plain path
+            source = torch.arange(tok.shape[1], device=tok.device).expand(tok.shape[0], -1)
+            return self.forward(batch), batch, source
         is_sep = (tok == SEPARATOR_ID) & batch["valid"] if "valid" in batch else tok == SEPARATOR_ID
         seg = is_sep.long().cumsum(1) - is_sep.long()  # (B, T) separators before each token: its timestep
         sep_b, sep_t = is_sep.nonzero(as_tuple=True)  # row-major, as the compacted batch holds them
