@@ -85,7 +85,8 @@ STATE_VERSION = 1
 
 @dataclass(frozen=True)
 class SequencePlan:
-    """Where one batch row comes from (``prompt_kind`` is None, ``"end"`` or ``"uniform"``)."""
+    """Where one batch row comes from (``prompt_kind`` is None, ``"end"`` or ``"uniform"``). Starts and lengths
+    are in window units: tokens, or with ``summary_only`` the tokens the model keeps (``MixtureSampler._slice``)."""
 
     domain: int
     task: int
