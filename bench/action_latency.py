@@ -98,7 +98,7 @@ def main() -> None:
     from gato.evaluate.policy import GatoPolicy
     from gato.evaluate.reference import RecomputePolicy
     from gato.model import GatoModel, get_preset
-    from gato.tokenizers.sequence import trunk_tokens
+    from gato.tokenizers.sequence import window_size
     from gato.tokenizers.spec import TimestepSpec
 
     if args.threads:
@@ -106,7 +106,7 @@ def main() -> None:
     torch.manual_seed(args.seed)
     overrides = {} if args.summary_only is None else {"summary_only": args.summary_only}
     model = GatoModel(get_preset(args.preset, zero_action_inputs=True, **overrides)).to(args.device).eval()
-    size = trunk_tokens if model.config.summary_only else len  # what the window and the prompt count
+    size = window_size(model.config.summary_only)  # what the window and the prompt count
     obs_space = gym.spaces.Box(-np.inf, np.inf, (39,), np.float32)
     spec = TimestepSpec(obs_space, gym.spaces.Box(-1.0, 1.0, (4,), np.float32))
     rng = np.random.default_rng(args.seed)

@@ -59,7 +59,7 @@ from gato.evaluate.context import (
 from gato.inference.batch import left_padded_batch, token_batch
 from gato.inference.sampling import DECODES, sample_restricted
 from gato.tokenizers.constants import CONTINUOUS_OFFSET
-from gato.tokenizers.sequence import TokenSequence, trunk_tokens
+from gato.tokenizers.sequence import TokenSequence, window_size
 from gato.tokenizers.spec import TimestepSpec
 
 
@@ -77,6 +77,7 @@ class _Task:
         # parallel sampling's A placeholder action tokens at timestep 0 (ids ignored: zeroed action inputs)
         self.placeholders = action_sequence(ctx.spec, lo, timestep=0)
         self.kv: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.prompt_size = len(self.prompt)  # recounted by BatchedPolicy as its model's window counts
         self.history_steps = ctx.history_steps
         if self.history_steps is not None and self.history_steps < 0:
             raise ValueError(f"history_steps={self.history_steps} must be >= 0 (or None: as many as fit)")
@@ -162,11 +163,12 @@ class BatchedPolicy:
         self.vocab_lo = min(int(t.lo.min()) for t in self.tasks.values()) if self.tasks else 0
         self.vocab_hi = max(int(t.hi.max()) for t in self.tasks.values()) if self.tasks else 1
         # a window's size is what the transformer sees of it (config.summary_only drops observation tokens)
-        self._size = trunk_tokens if model.config.summary_only else len
+        self._size = window_size(model.config.summary_only)
         for k, t in self.tasks.items():
-            if self._size(t.prompt) >= max_context:
+            t.prompt_size = self._size(t.prompt)  # counted once: every step's window check needs it
+            if t.prompt_size >= max_context:
                 raise ValueError(
-                    f"task {k!r}: prompt of {self._size(t.prompt)} tokens leaves no room in max_context={max_context} "
+                    f"task {k!r}: prompt of {t.prompt_size} tokens leaves no room in max_context={max_context} "
                     "(lower --prompt-tokens or raise --max-context)"
                 )
         self.batch_size, self.temperature, self.parallel = batch_size, float(temperature), bool(parallel_actions)
@@ -384,7 +386,7 @@ class BatchedPolicy:
         cut = []
         for r in rows:
             row = self.rows[r]
-            p = self._size(self.tasks[row.task].prompt)
+            p = self.tasks[row.task].prompt_size
             need = self._size(obs[r]) + (0 if self.parallel else self.tasks[row.task].n_act - 1)
             size = p + row.hist_tokens + need
             h = self.tasks[row.task].history_steps

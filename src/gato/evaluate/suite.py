@@ -32,7 +32,7 @@ from gato.evaluate.journal import Journal, weights_stamp
 from gato.evaluate.policy import TaskContext
 from gato.evaluate.runner import REFERENCE_SEED_OFFSET, EvalTask, evaluate_policy, run_rollouts
 from gato.inference.checkpoint import default_max_context, load_pretrained, resolve_checkpoint  # noqa: F401
-from gato.tokenizers.sequence import trunk_tokens
+from gato.tokenizers.sequence import window_size
 from gato.utils.history import history_steps_of
 from gato.utils.precision import precision_line, resolve_precision
 from gato.utils.seeds import collection_overlap
@@ -194,7 +194,7 @@ def run_suite(cfg: SuiteConfig, log=print) -> dict:
         config |= {"seed_rule": SEED_RULE, "precision_reason": why}
         return write_report(cfg.out, {}, config=config, seed=cfg.seed, vl=vl)
     task_ids = resolve_patterns(control_patterns)
-    size = trunk_tokens if model.config.summary_only else len
+    size = window_size(model.config.summary_only)
     prepared = {tid: prepare_task(cfg, tid, text_tokenizer, max_context, size=size) for tid in task_ids}
     no_data = [tid for tid, (_, m) in prepared.items() if cfg.data is not None and m["card"] is None]
     if no_data:

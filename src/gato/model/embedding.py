@@ -25,6 +25,7 @@ from gato.tokenizers.constants import (
     PATCH_SIZE,
     SEPARATOR_ID,
 )
+from gato.tokenizers.sequence import summarized
 
 SUMMARY_VALUES = 16
 """Discrete values per local position that ``timestep_summary`` tells apart (a value ``v`` shares row ``v % 16``;
@@ -159,14 +160,14 @@ class GatoEmbedding(nn.Module):
         missing = [k for k in ("is_action", "kind") if k not in batch]
         if missing or self.step_dir is None:
             raise ValueError(f"summary_only needs timestep_summary and batch{missing or ''}")
-        tok, kind, pos = batch["tokens"], batch["kind"], batch["obs_pos"]
-        obs = ((kind == KIND_DISCRETE) | (kind == KIND_CONTINUOUS)) & ~batch["is_action"]  # (B, T)
-        if "valid" in batch:
-            obs = obs & batch["valid"]
+        tok, kind, pos, valid = batch["tokens"], batch["kind"], batch["obs_pos"], batch.get("valid")
+        obs = summarized(kind, batch["is_action"])  # (B, T)
+        if valid is not None:
+            obs = obs & valid
         if not bool(obs.any()):  # nothing to drop (a policy's one-token action forwards, text): the plain path
             source = torch.arange(tok.shape[1], device=tok.device).expand(tok.shape[0], -1)
             return self.forward(batch), batch, source
-        is_sep = (tok == SEPARATOR_ID) & batch["valid"] if "valid" in batch else tok == SEPARATOR_ID
+        is_sep = (tok == SEPARATOR_ID) & valid if valid is not None else tok == SEPARATOR_ID
         seg = is_sep.long().cumsum(1) - is_sep.long()  # (B, T) separators before each token: its timestep
         sep_b, sep_t = is_sep.nonzero(as_tuple=True)  # row-major, as the compacted batch holds them
         slot = torch.full((tok.shape[0], tok.shape[1] + 1), -1, dtype=torch.long, device=tok.device)
@@ -183,7 +184,7 @@ class GatoEmbedding(nn.Module):
             else:
                 v = self.step_grid(p * SUMMARY_VALUES + t % SUMMARY_VALUES)  # (N, D)
             summary = summary.index_add(0, at, v)
-        keep = ~obs & batch["valid"] if "valid" in batch else ~obs
+        keep = ~obs & valid if valid is not None else ~obs
         compact, source, filled = drop_observations(batch, keep, right)
         x = self.forward(compact, summary=summary[:-1])  # (B, T', D)
         return x * filled.unsqueeze(-1).to(x.dtype), compact, source

@@ -102,15 +102,28 @@ class TokenSequence:
         )
 
 
+def summarized(kind, is_action):
+    """Which tokens a ``config.summary_only`` model reads through their timestep's separator summary alone: the
+    discrete and continuous observation tokens. ``kind`` and ``is_action`` are numpy arrays or torch tensors of
+    one shape; the mask is of the same type."""
+    return ((kind == KIND_DISCRETE) | (kind == KIND_CONTINUOUS)) & ~is_action
+
+
 def trunk_mask(seq: TokenSequence) -> np.ndarray:
-    """(N,) bool: the tokens of ``seq`` that a ``config.summary_only`` model's transformer sees, all but the
-    discrete and continuous observation tokens (it reads those through their timestep's separator)."""
-    return ~(((seq.kind == KIND_DISCRETE) | (seq.kind == KIND_CONTINUOUS)) & ~seq.is_action)
+    """(N,) bool: the tokens of ``seq`` that a ``config.summary_only`` model's transformer sees (all but
+    :func:`summarized`)."""
+    return ~summarized(seq.kind, seq.is_action)
 
 
 def trunk_tokens(seq: TokenSequence) -> int:
     """How many tokens of ``seq`` a ``config.summary_only`` model's transformer sees (:func:`trunk_mask`)."""
     return int(trunk_mask(seq).sum())
+
+
+def window_size(summary_only: bool):
+    """The function that counts a sequence's tokens as a model's window does: :func:`trunk_tokens` for a
+    ``config.summary_only`` model, ``len`` otherwise."""
+    return trunk_tokens if summary_only else len
 
 
 def collate(seqs: list[TokenSequence], seq_len: int, *, train: bool, rng: np.random.Generator | None = None) -> dict:
